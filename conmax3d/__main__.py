@@ -1,0 +1,5 @@
+import sys
+
+from conmax3d.cli import main
+
+sys.exit(main())

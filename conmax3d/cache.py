@@ -1,0 +1,101 @@
+"""On-disk cache of per-frame work (masks, embeddings, SfM results).
+
+An entry is a ``.npz`` file keyed by a namespace (the stage) and a JSON-able key (the
+frame's content hash plus the stage's parameters), so that changing ``k`` or a later
+stage's parameter recomputes nothing upstream. Entries are written atomically
+(temporary file, then rename); an entry that fails to load is recomputed, never trusted.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import tempfile
+import zipfile
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+Arrays = dict[str, np.ndarray]
+
+
+def default_cache_dir() -> Path:
+    """``$CONMAX3D_CACHE``, else ``$XDG_CACHE_HOME/conmax3d``, else ``~/.cache/conmax3d``."""
+    env = os.environ.get("CONMAX3D_CACHE")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(Path.home(), ".cache")
+    return Path(base) / "conmax3d"
+
+
+def key_digest(key: Any) -> str:
+    """Stable hex digest of a JSON-able key (dict keys sorted)."""
+    blob = json.dumps(key, sort_keys=True, default=str, separators=(",", ":"))
+    return hashlib.sha256(blob.encode()).hexdigest()[:32]
+
+
+class Cache:
+    """A folder of ``namespace/<digest>.npz`` entries.
+
+    Args:
+        root: Cache folder (created on first write).
+
+    Attributes:
+        hits: Entries served from disk since creation.
+        misses: Entries computed since creation.
+    """
+
+    def __init__(self, root: str | os.PathLike[str]) -> None:
+        self.root = Path(root)
+        self.hits = 0
+        self.misses = 0
+
+    def path(self, namespace: str, key: Any) -> Path:
+        return self.root / namespace / f"{key_digest(key)}.npz"
+
+    def load(self, namespace: str, key: Any) -> Arrays | None:
+        """The stored arrays, or None when absent or unreadable (a corrupt entry is removed)."""
+        p = self.path(namespace, key)
+        if not p.exists():
+            return None
+        try:
+            with np.load(p, allow_pickle=False) as z:
+                return {name: z[name] for name in z.files}
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as exc:
+            log.warning("cache entry %s is unreadable (%s); recomputing", p, exc)
+            p.unlink(missing_ok=True)
+            return None
+
+    def store(self, namespace: str, key: Any, arrays: Arrays) -> None:
+        """Write an entry atomically; a failure to write only logs a warning."""
+        p = self.path(namespace, key)
+        try:
+            p.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(dir=p.parent, suffix=".tmp")
+            with os.fdopen(fd, "wb") as f:
+                np.savez(f, **arrays)
+            os.replace(tmp, p)
+        except OSError as exc:
+            log.warning("could not write cache entry %s: %s", p, exc)
+
+    def get_or_compute(self, namespace: str, key: Any, compute: Callable[[], Arrays]) -> Arrays:
+        """The cached arrays for ``key``, computing and storing them on a miss."""
+        found = self.load(namespace, key)
+        if found is not None:
+            self.hits += 1
+            return found
+        self.misses += 1
+        arrays = compute()
+        self.store(namespace, key, arrays)
+        return arrays
+
+
+def cached(cache: Cache | None, namespace: str, key: Any, compute: Callable[[], Arrays]) -> Arrays:
+    """``cache.get_or_compute`` that also works without a cache."""
+    return compute() if cache is None else cache.get_or_compute(namespace, key, compute)

@@ -1,0 +1,263 @@
+"""The ``conmax3d`` command: a thin layer over the library.
+
+Exit codes: 0 success, 2 usage error, 1 failure. Errors print one line; ``--debug`` shows
+the traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from conmax3d._version import __version__
+from conmax3d.errors import ConMax3DError, UsageError
+
+log = logging.getLogger("conmax3d")
+
+
+class _Bars:
+    """Turns progress callbacks into tqdm bars, one per stage."""
+
+    def __init__(self, enabled: bool) -> None:
+        self.enabled = enabled
+        self.bars: dict[str, Any] = {}
+
+    def __call__(self, stage: str, done: int, total: int) -> None:
+        if not self.enabled:
+            return
+        from tqdm import tqdm
+
+        bar = self.bars.get(stage)
+        if bar is None:
+            bar = self.bars[stage] = tqdm(total=total, desc=f"{stage:>8}", unit="frame",
+                                          leave=True, dynamic_ncols=True, file=sys.stderr)
+        bar.update(done - bar.n)
+        if done >= total:
+            bar.close()
+            self.bars.pop(stage, None)
+
+
+def _int_or_none(v: str) -> int | None:
+    return None if v.lower() == "auto" else int(v)
+
+
+def _add_select(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("select", help="select k frames of a video, image folder or scene",
+                       description="Select the k best frames for 3D reconstruction.")
+    p.add_argument("input", nargs="?", help="video file, image folder, LLFF/COLMAP/nerfstudio "
+                   "folder (omit with --demo)")
+    p.add_argument("-k", type=int, default=10, help="number of frames to select (default 10)")
+    p.add_argument("--out", "-o", required=True, help="output folder (must be new or empty)")
+    p.add_argument("--demo", action="store_true",
+                   help="use a generated synthetic scene (works offline on a fresh machine)")
+    p.add_argument("--method", default="conmax3d", help="selector (default conmax3d); "
+                   "see `conmax3d list`")
+    p.add_argument("--seed", type=int, default=0)
+    g = p.add_argument_group("ConMax3D")
+    g.add_argument("--segmenter", default=None, help="felzenszwalb (default), slic or sam")
+    g.add_argument("--sam-checkpoint", default=None, help="SAM checkpoint path (--segmenter sam)")
+    g.add_argument("--sam-model", default=None, choices=["vit_b", "vit_l", "vit_h"])
+    g.add_argument("--embedder", default=None, help="efficientnet (default) or color")
+    g.add_argument("--embed-mode", default=None, choices=["crop", "pool"],
+                   help="efficientnet: one forward per segment crop, or per frame then pooled")
+    g.add_argument("--min-cluster-size", type=int, default=None,
+                   help="HDBSCAN min cluster size (default max(2, N // 4))")
+    g.add_argument("--min-samples", type=int, default=None)
+    g.add_argument("--dims", type=int, default=None, help="PCA dimensions before HDBSCAN")
+    g.add_argument("--bitmap-scale", type=int, default=None,
+                   help="coverage bitmaps are the frame downscaled by this (default 4)")
+    s = p.add_argument_group("input")
+    s.add_argument("--long-side", type=int, default=504, help="working resolution (default 504)")
+    s.add_argument("--downscale", type=int, default=None, help="LLFF: use images_N")
+    s.add_argument("--every", type=int, default=None, help="video: keep every N-th frame")
+    s.add_argument("--fps", type=float, default=None, help="video: sample at this frame rate")
+    s.add_argument("--max-frames", type=int, default=None, help="video: at most this many")
+    o = p.add_argument_group("output")
+    o.add_argument("--link", action="store_true", help="symlink the images instead of copying")
+    o.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
+    o.add_argument("--report", action=argparse.BooleanOptionalAction, default=True,
+                   help="write report.html (default on)")
+    o.add_argument("--cache", default=None, help="cache folder (default ~/.cache/conmax3d)")
+    o.add_argument("--no-cache", action="store_true", help="disable the cache")
+
+
+def _selector_params(a: argparse.Namespace) -> dict[str, Any]:
+    params: dict[str, Any] = {}
+    if a.method not in ("conmax3d", "conmax3d-paper"):
+        return params
+    seg: dict[str, Any] = {}
+    if a.sam_checkpoint:
+        seg["checkpoint"] = a.sam_checkpoint
+    if a.sam_model:
+        seg["model"] = a.sam_model
+    if a.segmenter:
+        params["segmenter"] = a.segmenter
+    if seg:
+        params["segmenter_params"] = seg
+    if a.embedder:
+        params["embedder"] = a.embedder
+    if a.embed_mode:
+        params["embedder_params"] = {"mode": a.embed_mode}
+    for name in ("min_cluster_size", "min_samples", "dims", "bitmap_scale"):
+        if getattr(a, name) is not None:
+            params[name] = getattr(a, name)
+    return params
+
+
+def _summary(sel: Any, out: Path) -> str:
+    st, tm = sel.result.stats, sel.timings
+    lines = [f"selected {len(sel.indices)} of {len(sel.frames)} frames "
+             f"({sel.result.method}) -> {out}"]
+    if "coverage" in st:
+        lines.append(f"  coverage reached: {100 * st['coverage']:.1f}% of what all frames cover")
+    if "n_concepts" in st:
+        lines.append(f"  concepts: {st['n_concepts']}, outlier segments: "
+                     f"{100 * st['outlier_fraction']:.0f}% of {st['n_segments']}")
+    lines.append("  time: " + ", ".join(f"{k} {v:.1f}s" for k, v in tm.items()))
+    lines.append("  frames: " + " ".join(sel.names))
+    return "\n".join(lines)
+
+
+def cmd_select(a: argparse.Namespace) -> int:
+    from conmax3d.pipeline import select
+
+    if a.demo == bool(a.input):
+        raise UsageError("give either an INPUT or --demo")
+    source = a.input
+    if a.demo:
+        from conmax3d.sources.synthetic import default_demo_dir
+
+        source = default_demo_dir()
+    out = Path(a.out)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out} exists and is not a folder")
+    if out.is_dir() and any(out.iterdir()) and not a.overwrite:
+        raise ConMax3DError(f"output folder {out} exists and is not empty (use --overwrite)")
+    bars = _Bars(enabled=not a.quiet)
+    sel = select(source, a.k, method=a.method, params=_selector_params(a), seed=a.seed,
+                 cache_dir=a.cache, use_cache=not a.no_cache, long_side=a.long_side,
+                 downscale=a.downscale, every=a.every, fps=a.fps, max_frames=a.max_frames,
+                 progress=bars)
+    sel.save(out, link=a.link, overwrite=a.overwrite)
+    if a.report:
+        t0 = time.perf_counter()
+        path = _write_report(out, ())
+        if path is not None:
+            log.info("report: %s (%.1fs)", path, time.perf_counter() - t0)
+    print(_summary(sel, out))
+    return 0
+
+
+def _write_report(run_dir: Path, explain: Sequence[str]) -> Path | None:
+    try:
+        from conmax3d.explain import write_report
+    except ImportError:
+        log.warning("the report module is not available in this installation")
+        return None
+    return write_report(run_dir, explain=tuple(explain))
+
+
+def cmd_report(a: argparse.Namespace) -> int:
+    run = Path(a.run_dir)
+    if not (run / "selection.json").is_file():
+        raise ConMax3DError(f"{run} is not a selection folder (no selection.json)")
+    path = _write_report(run, a.explain or ())
+    if path is not None:
+        print(path)
+    return 0
+
+
+def cmd_list(a: argparse.Namespace) -> int:
+    from conmax3d.registry import BACKENDS, EMBEDDERS, SEGMENTERS, SELECTORS
+
+    for reg in (SELECTORS, SEGMENTERS, EMBEDDERS, BACKENDS):
+        try:
+            names = reg.names()
+        except ImportError:
+            names = []
+        print(f"{reg.role + 's':<24} {', '.join(names)}")
+    return 0
+
+
+def cmd_bench(a: argparse.Namespace) -> int:
+    from conmax3d.bench import harness
+
+    if a.config == "summarize":
+        if not a.results:
+            raise UsageError("usage: conmax3d bench summarize RESULTS_DIR")
+        from conmax3d.bench.summarize import summarize
+
+        print(summarize(Path(a.results)))
+        return 0
+    cfg = harness.load_config(Path(a.config))
+    results = Path(a.results or "bench_results")
+    runs = harness.run_bench(cfg, results, overwrite=a.overwrite, progress=_Bars(not a.quiet))
+    print(f"{len(runs)} runs in {results}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="conmax3d", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"conmax3d {__version__}")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks and debug logs")
+    parser.add_argument("--quiet", "-q", action="store_true", help="no progress bars")
+    sub = parser.add_subparsers(dest="command", required=True)
+    _add_select(sub)
+    r = sub.add_parser("report", help="write report.html for an existing selection folder")
+    r.add_argument("run_dir")
+    r.add_argument("--explain", action="append", metavar="FRAME",
+                   help="also explain this frame (name or index); repeatable")
+    b = sub.add_parser("bench", help="run a reconstruction benchmark, or `bench summarize DIR`")
+    b.add_argument("config", help="config file (TOML/YAML), or `summarize`")
+    b.add_argument("results", nargs="?", help="results folder (default bench_results)")
+    b.add_argument("--overwrite", action="store_true", help="rerun finished runs")
+    sub.add_parser("list", help="list the registered components")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args_list = list(sys.argv[1:] if argv is None else argv)
+    # Global flags are accepted after the subcommand too (`conmax3d select ... --debug`).
+    glob = [x for x in args_list if x in ("--debug", "--quiet", "-q")]
+    rest = [x for x in args_list if x not in ("--debug", "--quiet", "-q")]
+    try:
+        a = parser.parse_args(glob + rest)
+    except SystemExit as exc:
+        return int(exc.code or 0)
+    logging.basicConfig(level=logging.DEBUG if a.debug else logging.INFO,
+                        format="%(levelname)s: %(message)s")
+    for noisy in ("matplotlib", "PIL"):
+        logging.getLogger(noisy).setLevel(logging.WARNING)
+    handlers = {"select": cmd_select, "report": cmd_report, "list": cmd_list,
+                "bench": cmd_bench}
+    try:
+        return handlers[a.command](a)
+    except UsageError as exc:
+        if a.debug:
+            raise
+        print(f"conmax3d: error: {exc}", file=sys.stderr)
+        return 2
+    except ConMax3DError as exc:
+        if a.debug:
+            raise
+        print(f"conmax3d: error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("conmax3d: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # a bug, or an environment problem: still one line by default
+        if a.debug:
+            raise
+        print(f"conmax3d: error: {type(exc).__name__}: {exc} (rerun with --debug for the "
+              "traceback)", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

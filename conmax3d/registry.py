@@ -1,0 +1,86 @@
+"""One registry per pluggable role, each a name -> factory dict.
+
+Implementations register themselves with :meth:`Registry.register` when their module is
+imported; each role's subpackage ``__init__`` imports its (lightweight) modules, and heavy
+dependencies are only imported when a component runs. Callers build components by name
+(``SEGMENTERS.create("felzenszwalb", scale=800)``) and never branch on type.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable, Iterator
+from typing import Any, Generic, TypeVar
+
+from conmax3d.errors import UsageError
+
+T = TypeVar("T")
+
+
+class Registry(Generic[T]):
+    """A named collection of component factories for one role.
+
+    Args:
+        role: Human-readable role name, used in error messages ("segmenter").
+        package: Subpackage whose import registers the built-in implementations.
+    """
+
+    def __init__(self, role: str, package: str) -> None:
+        self.role = role
+        self._package = package
+        self._factories: dict[str, Callable[..., T]] = {}
+        self._loaded = False
+
+    def register(self, name: str) -> Callable[[Callable[..., T]], Callable[..., T]]:
+        """Decorator registering ``factory`` (usually a dataclass) under ``name``."""
+
+        def wrap(factory: Callable[..., T]) -> Callable[..., T]:
+            if name in self._factories and self._factories[name] is not factory:
+                raise ValueError(f"{self.role} {name!r} is already registered")
+            self._factories[name] = factory
+            return factory
+
+        return wrap
+
+    def _load(self) -> None:
+        if not self._loaded:
+            self._loaded = True
+            importlib.import_module(self._package)
+
+    def names(self) -> list[str]:
+        """Registered names, in registration order."""
+        self._load()
+        return list(self._factories)
+
+    def get(self, name: str) -> Callable[..., T]:
+        """The factory registered under ``name``; a :class:`UsageError` lists the choices."""
+        self._load()
+        try:
+            return self._factories[name]
+        except KeyError:
+            raise UsageError(
+                f"unknown {self.role} {name!r}: expected one of {', '.join(self._factories)}"
+            ) from None
+
+    def create(self, name: str, **params: Any) -> T:
+        """Build the component ``name`` with keyword parameters."""
+        factory = self.get(name)
+        try:
+            return factory(**params)
+        except TypeError as exc:
+            raise UsageError(f"bad parameters for {self.role} {name!r}: {exc}") from None
+
+    def __contains__(self, name: object) -> bool:
+        self._load()
+        return name in self._factories
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.names())
+
+
+# Imported here (not in the subpackages) so that there is exactly one place to look.
+SOURCES: Registry[Any] = Registry("frame source", "conmax3d.sources")
+SEGMENTERS: Registry[Any] = Registry("segmenter", "conmax3d.segmenters")
+EMBEDDERS: Registry[Any] = Registry("embedder", "conmax3d.embedders")
+SELECTORS: Registry[Any] = Registry("selector", "conmax3d.selectors")
+BACKENDS: Registry[Any] = Registry("reconstruction backend", "conmax3d.bench.backends")

@@ -1,0 +1,117 @@
+"""The selector role: one signature for ConMax3D and every baseline.
+
+A selector is a small config object (a dataclass) with a ``name`` and a
+``select(frames, k, ctx)`` method. Everything a selector may need besides the frames and
+the budget travels in :class:`SelectContext`; a selector ignores what it does not use.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from conmax3d.progress import ProgressCallback, no_progress
+
+if TYPE_CHECKING:
+    from conmax3d.cache import Cache
+    from conmax3d.sources.base import FrameSet
+
+
+@dataclass
+class SelectContext:
+    """Inputs shared by every selector.
+
+    Attributes:
+        seed: Seed of every random choice (``np.random.default_rng(seed)``).
+        pool: Frame indices that may be picked (None: all). Selectors still may look at
+            every frame (e.g. to build concepts), but only pick from the pool.
+        cache: On-disk cache of per-frame work (masks, embeddings, SfM), or None.
+        progress: Progress callback; only the CLI turns it into bars.
+        workdir: Scratch folder the selector may write to (e.g. an SfM workspace).
+    """
+
+    seed: int = 0
+    pool: Sequence[int] | None = None
+    cache: Cache | None = None
+    progress: ProgressCallback = no_progress
+    workdir: Path | None = None
+
+    def rng(self) -> np.random.Generator:
+        return np.random.default_rng(self.seed)
+
+    def pool_indices(self, n: int) -> list[int]:
+        """The candidate indices, sorted, validated against ``n`` frames."""
+        if self.pool is None:
+            return list(range(n))
+        pool = sorted({int(i) for i in self.pool})
+        if pool and (pool[0] < 0 or pool[-1] >= n):
+            raise ValueError(f"pool indices must lie in [0, {n})")
+        return pool
+
+
+@dataclass
+class Pick:
+    """One selected frame.
+
+    Attributes:
+        index: Index of the frame in the frame set.
+        gain: The objective's marginal gain when picked (ConMax3D: U(S, i) in
+            concept-pixels at the bitmap resolution; PCM: new 3D points), or None.
+        coverage: Fraction of what the whole pool can cover, covered after this pick.
+        new_concepts: Concepts this pick covers for the first time (ConMax3D).
+        filled: True when the objective had nothing left to gain and the frame was chosen
+            by the documented fill rule instead.
+        score: Selector-specific score (sharpness, distance...), or None.
+    """
+
+    index: int
+    gain: float | None = None
+    coverage: float | None = None
+    new_concepts: list[int] = field(default_factory=list)
+    filled: bool = False
+    score: float | None = None
+
+
+@dataclass
+class SelectionResult:
+    """What a selector returns.
+
+    Attributes:
+        method: Registered name of the selector.
+        picks: The selected frames, in pick order.
+        params: The selector's parameters (for selection.json and the cache).
+        stats: Summary numbers (ConMax3D: ``n_concepts``, ``outlier_fraction``...).
+        timings: Seconds per stage.
+        artifacts: Arrays the report reads (saved as ``artifacts/<method>.npz``).
+        curve: Objective value (covered fraction) after each greedy step up to the whole
+            pool, when the selector has a coverage objective.
+        warnings: Messages for the user (also logged).
+    """
+
+    method: str
+    picks: list[Pick]
+    params: dict[str, Any] = field(default_factory=dict)
+    stats: dict[str, Any] = field(default_factory=dict)
+    timings: dict[str, float] = field(default_factory=dict)
+    artifacts: dict[str, np.ndarray] = field(default_factory=dict)
+    curve: list[float] | None = None
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def indices(self) -> list[int]:
+        return [p.index for p in self.picks]
+
+
+@runtime_checkable
+class Selector(Protocol):
+    """Picks ``k`` frames of a frame set."""
+
+    name: str
+
+    def select(self, frames: FrameSet, k: int, ctx: SelectContext) -> SelectionResult:
+        """Return at most ``min(k, len(pool))`` distinct picks, in pick order."""
+        ...

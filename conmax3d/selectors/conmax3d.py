@@ -1,0 +1,174 @@
+"""ConMax3D: pick the frames that together cover the most concept pixels.
+
+Segment every frame, embed every segment, cluster the embeddings into concepts, then
+greedily maximise the coverage of (concept, pixel) pairs (see :mod:`.coverage`). Poses
+are never used.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import asdict, dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from conmax3d.concepts.hdbscan import REDUCTIONS, cluster_concepts
+from conmax3d.errors import check_choice, check_int
+from conmax3d.registry import EMBEDDERS, SEGMENTERS, SELECTORS
+from conmax3d.selectors.base import Pick, SelectContext, SelectionResult
+from conmax3d.selectors.coverage import concept_elements, new_concepts
+from conmax3d.selectors.greedy import farthest_fill, greedy_lazy
+
+if TYPE_CHECKING:
+    from conmax3d.pipeline.features import SegmentTable
+    from conmax3d.sources.base import FrameSet
+
+log = logging.getLogger(__name__)
+
+
+@SELECTORS.register("conmax3d")
+@dataclass
+class ConMax3D:
+    """Concept-coverage frame selection (pose-free).
+
+    Attributes:
+        segmenter: Registered segmenter name.
+        segmenter_params: Its keyword parameters.
+        embedder: Registered embedder name.
+        embedder_params: Its keyword parameters.
+        reduce: Reduction before HDBSCAN (``"pca"`` or ``"none"``).
+        dims: Dimensions kept by the reduction.
+        min_cluster_size: HDBSCAN minimum cluster size (default ``max(2, N // 4)``).
+        min_samples: HDBSCAN ``min_samples`` (default: ``min_cluster_size``).
+        bitmap_scale: P(i, c) bitmaps are the frame downscaled by this factor.
+    """
+
+    segmenter: str = "felzenszwalb"
+    segmenter_params: dict[str, Any] = field(default_factory=dict)
+    embedder: str = "efficientnet"
+    embedder_params: dict[str, Any] = field(default_factory=lambda: {"mode": "pool"})
+    reduce: str = "pca"
+    dims: int = 16
+    min_cluster_size: int | None = None
+    min_samples: int | None = None
+    bitmap_scale: int = 4
+    name: str = field(default="conmax3d", init=False)
+
+    def __post_init__(self) -> None:
+        check_choice("reduce", self.reduce, REDUCTIONS)
+        check_int("dims", self.dims, low=1)
+        check_int("bitmap_scale", self.bitmap_scale, low=1)
+        if self.min_cluster_size is not None:
+            check_int("min_cluster_size", self.min_cluster_size, low=2)
+        if self.min_samples is not None:
+            check_int("min_samples", self.min_samples, low=1)
+        # Fail on an unknown component now, not after minutes of work.
+        SEGMENTERS.get(self.segmenter)
+        EMBEDDERS.get(self.embedder)
+
+    def params(self) -> dict[str, Any]:
+        p = asdict(self)
+        p.pop("name")
+        return p
+
+    def select(self, frames: FrameSet, k: int, ctx: SelectContext) -> SelectionResult:
+        from conmax3d.pipeline.features import compute_segments
+
+        k = check_int("k", k, low=1)
+        segmenter = SEGMENTERS.create(self.segmenter, **self.segmenter_params)
+        embedder = EMBEDDERS.create(self.embedder, **self.embedder_params)
+        table = compute_segments(frames, segmenter, embedder, bitmap_scale=self.bitmap_scale,
+                                 cache=ctx.cache, progress=ctx.progress)
+        timings = dict(table.timings)
+        t0 = time.perf_counter()
+        concepts = cluster_concepts(
+            table.embeddings, n_frames=len(frames), min_cluster_size=self.min_cluster_size,
+            min_samples=self.min_samples, reduce=self.reduce, dims=self.dims, seed=ctx.seed)
+        timings["concepts"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        result, order = select_by_coverage(table, concepts.labels, frames_n=len(frames), k=k,
+                                           pool=ctx.pool_indices(len(frames)))
+        timings["select"] = time.perf_counter() - t0
+        result.params = self.params()
+        result.timings = timings
+        result.stats.update(
+            n_segments=len(table),
+            segments_per_frame=len(table) / max(1, len(frames)),
+            n_concepts=concepts.n_concepts,
+            outlier_fraction=concepts.outlier_fraction,
+            min_cluster_size=concepts.min_cluster_size,
+            concept_fallback=concepts.fallback,
+        )
+        if concepts.fallback:
+            result.warnings.append(f"HDBSCAN found no concept; fallback: {concepts.fallback}")
+        result.artifacts = segment_artifacts(table, concepts.labels, concepts.reduced, frames)
+        result.artifacts["curve_order"] = np.asarray(order, np.int32)
+        result.artifacts["curve"] = np.asarray(result.curve or [], np.float64)
+        return result
+
+
+def frame_features(table: SegmentTable, n_frames: int) -> np.ndarray:
+    """One descriptor per frame: the area-weighted mean of its segment embeddings."""
+    feats = np.zeros((n_frames, table.embeddings.shape[1]), dtype=np.float64)
+    np.add.at(feats, table.frame, table.embeddings * table.area[:, None])
+    norms = np.linalg.norm(feats, axis=1, keepdims=True)
+    return feats / np.maximum(norms, 1e-12)
+
+
+def select_by_coverage(
+    table: SegmentTable, labels: np.ndarray, *, frames_n: int, k: int, pool: list[int]
+) -> tuple[SelectionResult, list[int]]:
+    """Greedy concept-pixel coverage over ``pool``, then the fill rule if needed.
+
+    Returns:
+        The result and the full greedy order (until nothing is left to gain).
+
+    The greedy runs to exhaustion once (its first ``k`` picks are what a run with budget
+    ``k`` returns), which also gives the coverage curve for every budget. When the
+    objective is exhausted before ``k`` frames, the remaining picks are made by
+    farthest-point sampling of the frames' mean embeddings (:func:`farthest_fill`) and
+    marked ``filled``.
+    """
+    items, n_el = concept_elements(table.frame, labels, table.bitmaps, frames_n)
+    steps = greedy_lazy(items, n_el, len(pool), candidates=pool)
+    order = [s.item for s in steps]
+    total = steps[-1].total if steps else 0.0
+    curve = [s.total / total for s in steps] if total > 0 else []
+    n_pix = int(np.prod(table.bitmaps.shape[1:]))
+    news = new_concepts(items, n_pix, order[:k])
+    picks = [Pick(index=s.item, gain=s.gain, coverage=s.total / total, new_concepts=c)
+             for s, c in zip(steps[:k], news, strict=True)]
+    warnings = []
+    if len(picks) < min(k, len(pool)):
+        extra = farthest_fill(frame_features(table, frames_n), order[:k], pool,
+                              min(k, len(pool)) - len(picks))
+        cov = picks[-1].coverage if picks else 0.0
+        picks += [Pick(index=i, gain=0.0, coverage=cov, filled=True) for i in extra]
+        msg = (f"concept coverage was exhausted after {len(order)} frames; "
+               f"{len(extra)} more chosen by farthest-point sampling of frame embeddings")
+        log.info(msg)
+        warnings.append(msg)
+    result = SelectionResult(method="conmax3d", picks=picks, curve=curve, warnings=warnings,
+                             stats={"coverage": picks[-1].coverage if picks else 0.0})
+    return result, order
+
+
+def segment_artifacts(table: SegmentTable, labels: np.ndarray, reduced: np.ndarray,
+                      frames: FrameSet) -> dict[str, np.ndarray]:
+    """The arrays the report reads (docs/selection-schema.md, artifacts/conmax3d.npz)."""
+    hw = table.bitmaps.shape[1:]
+    flat = table.bitmaps.reshape(len(table), -1)
+    return {
+        "frame_hw": np.array([frames.height, frames.width], np.int32),
+        "bitmap_hw": np.array(hw, np.int32),
+        "seg_frame": table.frame.astype(np.int32),
+        "seg_label": labels.astype(np.int32),
+        "seg_area": table.area.astype(np.int32),
+        "seg_bbox": table.bbox.astype(np.int32),
+        "seg_bitmap": np.packbits(flat, axis=1),
+        "embeddings": table.embeddings.astype(np.float16),
+        "reduced": reduced.astype(np.float32),
+        "thumbs": table.thumbs,
+    }

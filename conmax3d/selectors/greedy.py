@@ -1,0 +1,169 @@
+"""The one greedy coverage engine, used by ConMax3D (concept pixels) and PCM (3D points).
+
+An instance is a list of items (frames), each the set of elements it covers, given as
+an integer array of element ids in ``[0, n_elements)``, and optional non-negative element
+weights. The objective ``f(S) = sum of weights of the union of the items in S`` is monotone
+submodular, so the greedy choice is within ``1 - 1/e`` of the optimum.
+
+Both implementations pick, at each step, the item of largest marginal gain, ties going to
+the lowest item index, and stop early when no item gains anything: the lazy one
+(Minoux's priority queue of stale upper bounds) returns exactly what the naive one does.
+"""
+
+from __future__ import annotations
+
+import heapq
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class GreedyStep:
+    """One greedy pick: the item, its marginal gain, and the objective after it."""
+
+    item: int
+    gain: float
+    total: float
+
+
+def _prepare(
+    items: Sequence[np.ndarray], n_elements: int, weights: np.ndarray | None
+) -> tuple[list[np.ndarray], np.ndarray]:
+    arrs = [np.unique(np.asarray(a, dtype=np.int64)) for a in items]
+    for a in arrs:
+        if a.size and (a[0] < 0 or a[-1] >= n_elements):
+            raise ValueError(f"element ids must lie in [0, {n_elements})")
+    if weights is None:
+        w = np.ones(n_elements, dtype=np.float64)
+    else:
+        w = np.asarray(weights, dtype=np.float64)
+        if w.shape != (n_elements,) or np.any(w < 0):
+            raise ValueError("weights must be a non-negative array of length n_elements")
+    return arrs, w
+
+
+def _candidates(n: int, candidates: Sequence[int] | None) -> list[int]:
+    return list(range(n)) if candidates is None else sorted({int(c) for c in candidates})
+
+
+def greedy_naive(
+    items: Sequence[np.ndarray],
+    n_elements: int,
+    k: int,
+    *,
+    weights: np.ndarray | None = None,
+    candidates: Sequence[int] | None = None,
+) -> list[GreedyStep]:
+    """Reference greedy: recompute every candidate's gain at every step.
+
+    Args:
+        items: ``items[i]`` holds the element ids item ``i`` covers.
+        n_elements: Size of the element universe.
+        k: Maximum number of picks.
+        weights: ``(n_elements,)`` element weights (default 1).
+        candidates: Items that may be picked (default all).
+
+    Returns:
+        The picks in order; fewer than ``k`` when every remaining gain is 0.
+    """
+    arrs, w = _prepare(items, n_elements, weights)
+    covered = np.zeros(n_elements, dtype=bool)
+    remaining = _candidates(len(arrs), candidates)
+    steps: list[GreedyStep] = []
+    total = 0.0
+    while remaining and len(steps) < k:
+        gains = [float(w[arrs[i][~covered[arrs[i]]]].sum()) for i in remaining]
+        best = int(np.argmax(gains))  # first maximum: the lowest index among ties
+        if gains[best] <= 0:
+            break
+        item = remaining.pop(best)
+        covered[arrs[item]] = True
+        total += gains[best]
+        steps.append(GreedyStep(item, gains[best], total))
+    return steps
+
+
+def greedy_lazy(
+    items: Sequence[np.ndarray],
+    n_elements: int,
+    k: int,
+    *,
+    weights: np.ndarray | None = None,
+    candidates: Sequence[int] | None = None,
+) -> list[GreedyStep]:
+    """Lazy greedy with the same result as :func:`greedy_naive`, usually far fewer evaluations.
+
+    Gains only shrink as the covered set grows (submodularity), so a stale gain is an upper
+    bound. The heap is ordered by (-bound, index); an item whose fresh gain still beats the
+    next bound (or equals it with a lower index) is the true argmax.
+    """
+    arrs, w = _prepare(items, n_elements, weights)
+    covered = np.zeros(n_elements, dtype=bool)
+    heap = [(-float(w[arrs[i]].sum()), i) for i in _candidates(len(arrs), candidates)]
+    heapq.heapify(heap)
+    steps: list[GreedyStep] = []
+    total = 0.0
+    while heap and len(steps) < k:
+        _, item = heapq.heappop(heap)
+        a = arrs[item]
+        gain = float(w[a[~covered[a]]].sum())
+        if heap and (-gain, item) > heap[0]:
+            heapq.heappush(heap, (-gain, item))
+            continue
+        if gain <= 0:
+            break
+        covered[a] = True
+        total += gain
+        steps.append(GreedyStep(item, gain, total))
+    return steps
+
+
+def coverage_total(
+    items: Sequence[np.ndarray], n_elements: int, chosen: Sequence[int],
+    weights: np.ndarray | None = None,
+) -> float:
+    """The objective ``f(S)``: total weight of the union of the chosen items."""
+    arrs, w = _prepare([items[i] for i in chosen], n_elements, weights)
+    if not arrs:
+        return 0.0
+    return float(w[np.unique(np.concatenate(arrs))].sum())
+
+
+def farthest_fill(features: np.ndarray, chosen: Sequence[int], candidates: Sequence[int],
+                  n: int) -> list[int]:
+    """Fill rule once the objective is exhausted: farthest-point sampling in feature space.
+
+    Repeatedly adds the candidate whose minimum Euclidean distance to the chosen frames is
+    largest (ties: lowest index); with nothing chosen yet, starts from the candidate nearest
+    the mean feature.
+
+    Args:
+        features: ``(N, D)`` one descriptor per frame.
+        chosen: Frames already picked.
+        candidates: Frames that may be added.
+        n: How many to add (at most the number of remaining candidates).
+
+    Returns:
+        The added frame indices, in order.
+    """
+    feats = np.asarray(features, dtype=np.float64)
+    rest = [c for c in sorted(set(candidates)) if c not in set(chosen)]
+    out: list[int] = []
+    if not rest or n <= 0:
+        return out
+    if chosen:
+        dmin = np.min(np.linalg.norm(feats[rest][:, None] - feats[list(chosen)][None], axis=2), 1)
+    else:
+        first = rest[int(np.argmin(np.linalg.norm(feats[rest] - feats[rest].mean(0), axis=1)))]
+        out.append(first)
+        dmin = np.linalg.norm(feats[rest] - feats[first], axis=1)
+    while len(out) < n:
+        dmin = np.where(np.isin(rest, out), -np.inf, dmin)
+        j = int(np.argmax(dmin))
+        if not np.isfinite(dmin[j]):
+            break
+        out.append(rest[j])
+        dmin = np.minimum(dmin, np.linalg.norm(feats[rest] - feats[rest[j]], axis=1))
+    return out

@@ -1,0 +1,96 @@
+"""The greedy coverage engine: exact cases, lazy == naive, and the (1 - 1/e) floor."""
+
+import itertools
+
+import numpy as np
+import pytest
+
+from conmax3d.selectors.greedy import (
+    coverage_total,
+    farthest_fill,
+    greedy_lazy,
+    greedy_naive,
+)
+
+
+def random_instance(rng, n_items, n_elements, density):
+    items = [np.flatnonzero(rng.random(n_elements) < density) for _ in range(n_items)]
+    return items
+
+
+def test_exact_small_case():
+    items = [np.array([0, 1, 2]), np.array([2, 3]), np.array([3, 4, 5, 6]), np.array([0])]
+    steps = greedy_naive(items, 7, 3)
+    assert [s.item for s in steps] == [2, 0]  # then nothing is left to gain
+    assert [s.gain for s in steps] == [4, 3]
+    assert steps[-1].total == 7
+
+
+def test_ties_go_to_lowest_index():
+    items = [np.array([0, 1]), np.array([2, 3]), np.array([4, 5])]
+    for fn in (greedy_naive, greedy_lazy):
+        assert [s.item for s in fn(items, 6, 3)] == [0, 1, 2]
+
+
+def test_candidates_restrict_the_pool():
+    items = [np.array([0, 1, 2, 3]), np.array([0]), np.array([1, 2])]
+    for fn in (greedy_naive, greedy_lazy):
+        assert [s.item for s in fn(items, 4, 3, candidates=[1, 2])] == [2, 1]
+
+
+def test_weights():
+    items = [np.array([0, 1, 2]), np.array([3])]
+    w = np.array([1.0, 1.0, 1.0, 10.0])
+    for fn in (greedy_naive, greedy_lazy):
+        assert [s.item for s in fn(items, 4, 1, weights=w)] == [1]
+
+
+def test_bad_element_ids_are_rejected():
+    with pytest.raises(ValueError, match="element ids"):
+        greedy_lazy([np.array([5])], 3, 1)
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_lazy_equals_naive(seed):
+    rng = np.random.default_rng(seed)
+    n_items, n_el = int(rng.integers(1, 40)), int(rng.integers(1, 200))
+    items = random_instance(rng, n_items, n_el, rng.uniform(0.01, 0.5))
+    # Integer gains make exact ties frequent, which is what this test is about.
+    k = int(rng.integers(1, n_items + 2))
+    weights = None if seed % 2 else rng.integers(0, 3, n_el).astype(float)
+    naive = greedy_naive(items, n_el, k, weights=weights)
+    lazy = greedy_lazy(items, n_el, k, weights=weights)
+    assert [(s.item, s.gain) for s in lazy] == [(s.item, s.gain) for s in naive]
+
+
+@pytest.mark.parametrize("seed", range(30))
+def test_greedy_within_one_minus_one_over_e_of_optimum(seed):
+    rng = np.random.default_rng(100 + seed)
+    n_items, n_el = int(rng.integers(3, 9)), int(rng.integers(5, 40))
+    items = random_instance(rng, n_items, n_el, 0.25)
+    k = int(rng.integers(1, 4))
+    got = greedy_lazy(items, n_el, k)
+    value = got[-1].total if got else 0.0
+    best = max(coverage_total(items, n_el, c) for c in itertools.combinations(range(n_items), k))
+    assert value >= (1 - 1 / np.e) * best - 1e-9
+    assert value == coverage_total(items, n_el, [s.item for s in got])
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_objective_is_monotone_and_submodular(seed):
+    rng = np.random.default_rng(200 + seed)
+    items = random_instance(rng, 8, 50, 0.2)
+    a = sorted(rng.choice(8, size=3, replace=False).tolist())
+    b = sorted(set(a) | set(rng.choice(8, size=2, replace=False).tolist()))
+    f = lambda s: coverage_total(items, 50, s)  # noqa: E731
+    assert f(b) >= f(a)
+    for x in set(range(8)) - set(b):
+        assert f([*a, x]) - f(a) >= f([*b, x]) - f(b)
+
+
+def test_farthest_fill():
+    feats = np.array([[0.0], [1.0], [2.0], [10.0]])
+    assert farthest_fill(feats, [0], [0, 1, 2, 3], 2) == [3, 2]
+    # nearest the mean (3.25) first, then the farthest from it
+    assert farthest_fill(feats, [], [0, 1, 2, 3], 2) == [2, 3]
+    assert farthest_fill(feats, [0, 1, 2, 3], [0, 1, 2, 3], 2) == []
