@@ -201,6 +201,21 @@ def cmd_bench(a: argparse.Namespace) -> int:
     return 0
 
 
+def _setup_logging(debug: bool) -> None:
+    # The CLI owns the "conmax3d" logger's output; a new handler per call binds the current
+    # sys.stderr (which tests capture).
+    logger = logging.getLogger("conmax3d")
+    for h in list(logger.handlers):
+        if getattr(h, "_conmax3d_cli", False):
+            logger.removeHandler(h)
+    handler = logging.StreamHandler(sys.stderr)
+    handler._conmax3d_cli = True  # type: ignore[attr-defined]
+    handler.setFormatter(logging.Formatter("%(levelname)s: %(message)s"))
+    logger.addHandler(handler)
+    logger.setLevel(logging.DEBUG if debug else logging.INFO)
+    logger.propagate = False
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="conmax3d", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"conmax3d {__version__}")
@@ -230,10 +245,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         a = parser.parse_args(glob + rest)
     except SystemExit as exc:
         return int(exc.code or 0)
-    logging.basicConfig(level=logging.DEBUG if a.debug else logging.INFO,
-                        format="%(levelname)s: %(message)s")
-    for noisy in ("matplotlib", "PIL"):
-        logging.getLogger(noisy).setLevel(logging.WARNING)
+    _setup_logging(a.debug)
     handlers = {"select": cmd_select, "report": cmd_report, "list": cmd_list,
                 "bench": cmd_bench}
     try:

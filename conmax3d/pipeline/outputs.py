@@ -122,8 +122,12 @@ def _write_extras(sel: Selection, tmp: Path) -> None:
     idx = sel.indices
     if "poses_bounds" in meta:
         pb = np.load(meta["poses_bounds"])
-        if pb.shape[0] == len(sel.frames):
-            np.save(tmp / "poses_bounds.npy", pb[idx])
+        # Rows follow the sorted original names; map by name so that skipped or thinned
+        # frames keep the right rows.
+        row_of = {n: r for r, n in enumerate(meta.get("poses_bounds_names", []))}
+        rows = [row_of.get(sel.frames.records[i].source_path.name) for i in idx]
+        if rows and all(r is not None and r < pb.shape[0] for r in rows):
+            np.save(tmp / "poses_bounds.npy", pb[rows])
     if "transforms" in meta:
         path = Path(meta["transforms"])
         doc = json.loads(path.read_text())

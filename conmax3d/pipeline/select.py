@@ -121,11 +121,14 @@ def select(
         frames = open_source(source, long_side=long_side, downscale=downscale, every=every,
                              fps=fps, max_frames=max_frames, cache_dir=cache_root)
     t_open = time.perf_counter() - t_start
-    warnings = [f"skipped unreadable frames: {', '.join(frames.meta['skipped'])}"] if \
+    warnings = [f"skipped frames that are missing or unreadable: {', '.join(frames.meta['skipped'])}"] if \
         frames.meta.get("skipped") else []
     n_pool = len(pool) if pool is not None else len(frames)
     if n_pool == 0:
         raise InputError(f"{frames.root}: no usable frames")
+    if frames.meta.get("skipped") and k > n_pool:
+        raise InputError(f"{frames.root}: only {n_pool} usable frames remain after skipping "
+                         f"{len(frames.meta['skipped'])} unreadable ones, fewer than k={k}")
     if k > n_pool:
         msg = f"k={k} exceeds the {n_pool} frames available: selecting all of them"
         log.warning(msg)

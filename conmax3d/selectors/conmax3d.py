@@ -48,7 +48,7 @@ class ConMax3D:
     segmenter: str = "felzenszwalb"
     segmenter_params: dict[str, Any] = field(default_factory=dict)
     embedder: str = "efficientnet"
-    embedder_params: dict[str, Any] = field(default_factory=lambda: {"mode": "pool"})
+    embedder_params: dict[str, Any] = field(default_factory=dict)
     reduce: str = "pca"
     dims: int = 16
     min_cluster_size: int | None = None
@@ -91,6 +91,7 @@ class ConMax3D:
         result, order = select_by_coverage(table, concepts.labels, frames_n=len(frames), k=k,
                                            pool=ctx.pool_indices(len(frames)))
         timings["select"] = time.perf_counter() - t0
+        result.method = self.name
         result.params = self.params()
         result.timings = timings
         result.stats.update(
@@ -172,3 +173,15 @@ def segment_artifacts(table: SegmentTable, labels: np.ndarray, reduced: np.ndarr
         "reduced": reduced.astype(np.float32),
         "thumbs": table.thumbs,
     }
+
+
+@SELECTORS.register("conmax3d-paper")
+@dataclass
+class ConMax3DPaper(ConMax3D):
+    """ConMax3D exactly as the paper describes it: masked-crop embeddings, HDBSCAN on the
+    raw vectors, outliers discarded. Kept unchanged so every variant is measured against it.
+    """
+
+    embedder_params: dict[str, Any] = field(default_factory=lambda: {"mode": "crop"})
+    reduce: str = "none"
+    name: str = field(default="conmax3d-paper", init=False)

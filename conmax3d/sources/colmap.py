@@ -1,0 +1,187 @@
+"""A COLMAP project (``images*/`` + ``sparse/0``) as a frame set with cameras, via pycolmap.
+
+Frames are the files of the chosen image folder (``images/`` or a downsampled ``images_N/``,
+see :func:`conmax3d.sources.scene.choose_image_dir`), in natural order. The model's images
+are matched to the files by name (the path relative to the image folder, else the file
+name, else the name without its extension, since downsampled copies are often re-encoded).
+
+Cameras (``cam_from_world`` inverted to OpenCV camera-to-world, ``calibration_matrix()``
+scaled from the model's camera size to the working size, near/far bounds from the depths of
+the points each image observes) are attached only when **every**
+frame has a pose: a :class:`~conmax3d.sources.base.Cameras` must cover all frames, and
+dropping the unregistered frames would silently hide input from the selector. Otherwise
+``cameras`` is None, the frames without a pose are listed in ``meta["unposed"]`` and a
+warning says how many. A model without ``images.bin`` (poses) gives frames without cameras.
+``colmap_dir`` is always the model folder.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from conmax3d.errors import InputError
+from conmax3d.progress import ProgressCallback
+from conmax3d.registry import SOURCES
+from conmax3d.sources.base import Cameras, FrameRecord, FrameSet
+from conmax3d.sources.imageio import read_rgb
+from conmax3d.sources.images import check_long_side, scan_images
+from conmax3d.sources.scene import (
+    check_aspect,
+    choose_image_dir,
+    has_colmap_images,
+    scene_working_size,
+    sparse_dir,
+)
+
+log = logging.getLogger(__name__)
+
+
+def read_model(sparse: Path) -> Any:
+    """``pycolmap.Reconstruction`` of a model folder.
+
+    Raises:
+        InputError: pycolmap cannot read it.
+    """
+    import pycolmap
+
+    try:
+        return pycolmap.Reconstruction(str(sparse))
+    except (ValueError, RuntimeError, OSError) as exc:
+        raise InputError(f"{sparse} is not a readable COLMAP model: {exc}") from None
+
+
+def _match(files: list[Path], folder: Path, model_names: list[str]) -> dict[int, str]:
+    """Map file index -> model image name (relative path, else file name, else stem)."""
+    by_rel = {n.replace("\\", "/"): n for n in model_names}
+    by_name: dict[str, str] = {}
+    by_stem: dict[str, str] = {}
+    for n in model_names:
+        base = n.replace("\\", "/").rsplit("/", 1)[-1]
+        by_name.setdefault(base, n)
+        by_stem.setdefault(base.rsplit(".", 1)[0].lower(), n)
+    out: dict[int, str] = {}
+    for i, f in enumerate(files):
+        rel = f.relative_to(folder).as_posix()
+        hit = by_rel.get(rel) or by_name.get(f.name) or by_stem.get(f.stem.lower())
+        if hit is not None:
+            out[i] = hit
+    return out
+
+
+def _near_far(rec: Any, images: list[Any], c2w: np.ndarray) -> np.ndarray | None:
+    """Per-image depth bounds of the points each image observes (0.1 / 99.9 percentiles,
+    as LLFF computes them); None when some image observes no point."""
+    xyz = {pid: pt.xyz for pid, pt in rec.points3D.items()}
+    out = np.zeros((len(images), 2))
+    for i, im in enumerate(images):
+        pts = [xyz[q.point3D_id] for q in im.points2D if q.has_point3D() and q.point3D_id in xyz]
+        if not pts:
+            return None
+        cam = (np.asarray(pts) - c2w[i, :3, 3]) @ c2w[i, :3, :3]
+        depth = cam[:, 2][cam[:, 2] > 0]
+        if depth.size == 0:
+            return None
+        out[i] = np.percentile(depth, [0.1, 99.9])
+    return out
+
+
+@SOURCES.register("colmap")
+def open_colmap(
+    path: str | Path,
+    *,
+    long_side: int | None = 504,
+    downscale: int | None = None,
+    progress: ProgressCallback | None = None,
+) -> FrameSet:
+    """Open a COLMAP project folder (see the module docstring).
+
+    Args:
+        path: Folder holding ``images*/`` and ``sparse/0`` (or ``sparse/``).
+        long_side: Working resolution: long side in pixels (never upscaled); None: native.
+        downscale: Read ``images_<downscale>/`` (1: ``images/``) instead of choosing.
+        progress: Progress callback for the decoding check (stage ``"scan"``).
+
+    Raises:
+        InputError: No model, no images, or an unreadable model.
+    """
+    long_side = check_long_side(long_side)
+    root = Path(path)
+    sparse = sparse_dir(root)
+    if sparse is None:
+        raise InputError(f"{root} is not a COLMAP project (no sparse/0 with cameras.bin)")
+    idir = choose_image_dir(root, long_side=long_side, downscale=downscale)
+    files = idir.files
+    kept, sizes, skipped = scan_images(files, progress=progress)
+    if not kept:
+        raise InputError(f"{root}: none of the {len(files)} images in {idir.path.name}/ decode")
+    files = [files[i] for i in kept]
+    native = idir.size
+    if any(s != native for s in sizes):
+        log.warning(
+            "%s: images in %s/ have different sizes; using %dx%d",
+            root,
+            idir.path.name,
+            native[0],
+            native[1],
+        )
+    size = scene_working_size(native, long_side)
+    records = [FrameRecord(name=f.name, path=f, source_path=f) for f in files]
+    meta: dict[str, Any] = {
+        "images_dir": idir.path,
+        "downscale": idir.factor,
+        "skipped": skipped,
+        "native_size": native,
+        "unposed": [],
+    }
+
+    cameras: Cameras | None = None
+    if not has_colmap_images(sparse):
+        log.warning("%s has no images.bin: frames have no poses", sparse)
+        meta["unposed"] = [f.name for f in files]
+    else:
+        rec = read_model(sparse)
+        posed = {im.name: im for im in rec.images.values() if im.has_pose}
+        match = _match(files, idir.path, list(posed))
+        meta["unposed"] = [f.name for i, f in enumerate(files) if i not in match]
+        if meta["unposed"]:
+            log.warning(
+                "%s: %d of %d frames have no pose in the COLMAP model; no cameras are attached",
+                root,
+                len(meta["unposed"]),
+                len(files),
+            )
+        else:
+            c2w = np.zeros((len(files), 4, 4))
+            K = np.zeros((len(files), 3, 3))
+            for i in range(len(files)):
+                im = posed[match[i]]
+                w2c = np.eye(4)
+                pose = im.cam_from_world  # a method in pycolmap >= 3.12, a property before
+                w2c[:3, :] = (pose() if callable(pose) else pose).matrix()
+                c2w[i] = np.linalg.inv(w2c)
+                cam = rec.cameras[im.camera_id]
+                if i == 0:
+                    check_aspect(root, native, (cam.width, cam.height))
+                K[i] = cam.calibration_matrix()
+                K[i, 0, :] *= size[0] / cam.width
+                K[i, 1, :] *= size[1] / cam.height
+            cameras = Cameras(
+                c2w=c2w,
+                K=K,
+                near_far=_near_far(rec, [posed[match[i]] for i in range(len(files))], c2w),
+            )
+            meta["colmap_names"] = [match[i] for i in range(len(files))]
+    return FrameSet(
+        kind="colmap",
+        root=root,
+        records=records,
+        size=size,
+        loader=read_rgb,
+        cameras=cameras,
+        colmap_dir=sparse,
+        meta=meta,
+    )

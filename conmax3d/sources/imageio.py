@@ -1,0 +1,187 @@
+"""Robust decoding of one image file at the working resolution, and cheap probing.
+
+Every source decodes frames through :func:`read_rgb`, so all of them agree on these rules:
+
+* EXIF orientation is applied (a portrait phone photo is portrait).
+* Colour: grayscale and palette images become RGB; images with alpha (RGBA, LA, PA, or a
+  palette with a transparent colour) are **composited over black** (RGB multiplied by alpha),
+  so hidden colours under transparent pixels never leak into segmentation.
+* High bit depth: 16-bit grayscale (``I;16*`` modes, and ``I``/``F`` images with values
+  above 255) is scaled to 8 bits by ``v / 257`` (65535 -> 255); float images (``F``) with
+  values in ``[0, 1]`` are multiplied by 255; ``I``/``F`` images holding 8-bit values are kept.
+  Pillow itself reduces 16-bit RGB PNGs to 8 bits (high byte).
+* Size: when the image's aspect ratio differs from the requested size's by more than 1 %, the
+  image is first centre-cropped to the requested aspect (nothing is stretched), then resized
+  with Lanczos. JPEGs are decoded with DCT scaling (``Image.draft``) when the image is at least
+  twice the requested size, which is much faster and visually equivalent.
+"""
+
+from __future__ import annotations
+
+import logging
+import re
+from pathlib import Path
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+#: Lower-case file suffixes treated as images (matching is case-insensitive).
+IMAGE_EXTENSIONS: frozenset[str] = frozenset({".jpg", ".jpeg", ".png", ".tif", ".tiff", ".webp"})
+
+#: Aspect ratios closer than this (relative) are treated as equal: rounding, not content.
+ASPECT_TOLERANCE = 0.01
+
+_EXIF_ORIENTATION = 0x0112
+_DIGITS = re.compile(r"(\d+)")
+
+
+def is_image_file(path: Path) -> bool:
+    """Whether ``path`` has one of :data:`IMAGE_EXTENSIONS` (any case) and is a file."""
+    return path.suffix.lower() in IMAGE_EXTENSIONS and path.is_file()
+
+
+def natural_key(name: str) -> tuple[tuple[int, int | str], ...]:
+    """Sort key putting ``IMG_2`` before ``IMG_10``, case-insensitively.
+
+    Runs of digits compare as numbers, everything else as lower-case text; the tuple tags keep
+    numbers and text comparable in Python.
+    """
+    parts = _DIGITS.split(name)
+    key: list[tuple[int, int | str]] = []
+    for i, part in enumerate(parts):
+        if i % 2:
+            key.append((0, int(part)))
+        elif part:
+            key.append((1, part.lower()))
+    # Tie-break on the raw name so that the order is total and deterministic.
+    key.append((2, name))
+    return tuple(key)
+
+
+def _orientation(img: object) -> int:
+    try:
+        return int(img.getexif().get(_EXIF_ORIENTATION, 1))  # type: ignore[attr-defined]
+    except Exception:  # malformed EXIF must not make an otherwise good image unreadable
+        return 1
+
+
+def probe_size(path: str | Path) -> tuple[int, int]:
+    """``(width, height)`` of an image as displayed (after EXIF orientation), without decoding.
+
+    Raises:
+        OSError: The file is not a readable image header (``PIL.UnidentifiedImageError`` is an
+            ``OSError``).
+    """
+    from PIL import Image
+
+    with Image.open(path) as img:
+        w, h = img.size
+        # Orientations 5-8 include a 90-degree turn.
+        if _orientation(img) in (5, 6, 7, 8):
+            return h, w
+        return w, h
+
+
+def verify_image(path: str | Path) -> tuple[int, int]:
+    """Fully decode an image (cheaply for JPEG) and return its displayed ``(width, height)``.
+
+    Truncated or corrupt files raise instead of returning a half-grey frame later.
+
+    Raises:
+        OSError, ValueError, SyntaxError: The file cannot be decoded.
+    """
+    from PIL import Image
+
+    with Image.open(path) as img:
+        w, h = img.size
+        swap = _orientation(img) in (5, 6, 7, 8)
+        if img.format == "JPEG":
+            # DCT-scaled decoding still reads every byte of entropy-coded data, so truncation
+            # is detected at an eighth of the cost.
+            img.draft("RGB", (max(1, w // 8), max(1, h // 8)))
+        img.load()
+    return (h, w) if swap else (w, h)
+
+
+def _to_rgb8(img: object) -> np.ndarray:
+    """Convert a loaded PIL image of any mode to ``uint8 (H, W, 3)`` RGB."""
+    from PIL import Image
+
+    assert isinstance(img, Image.Image)
+    mode = img.mode
+    if mode in ("RGB",):
+        return np.asarray(img, dtype=np.uint8)
+    if mode == "P" and "transparency" in img.info:
+        img = img.convert("RGBA")
+        mode = "RGBA"
+    if mode in ("RGBA", "LA", "PA", "RGBa", "La"):
+        rgba = np.asarray(img.convert("RGBA"), dtype=np.float32)
+        rgb = rgba[..., :3] * (rgba[..., 3:4] / 255.0)
+        return np.clip(rgb + 0.5, 0, 255).astype(np.uint8)
+    if mode.startswith("I;16") or mode in ("I", "F"):
+        arr = np.nan_to_num(np.asarray(img).astype(np.float64), nan=0.0)
+        peak = float(arr.max()) if arr.size else 0.0
+        if mode == "F" and peak <= 1.0:
+            arr = arr * 255.0
+        elif mode.startswith("I;16") or peak > 255.0:
+            arr = arr / 257.0
+        # else: an "I" or "F" image that already holds 8-bit values
+        gray = np.clip(arr + 0.5, 0, 255).astype(np.uint8)
+        if gray.ndim == 3:  # a multi-channel high-bit-depth mode Pillow may add one day
+            return gray[..., :3] if gray.shape[2] >= 3 else np.repeat(gray[..., :1], 3, axis=2)
+        return np.repeat(gray[..., None], 3, axis=2)
+    return np.asarray(img.convert("RGB"), dtype=np.uint8)
+
+
+def crop_box(width: int, height: int, aspect: float) -> tuple[int, int, int, int]:
+    """Centre box ``(left, top, right, bottom)`` of ``width x height`` with ``aspect`` (w/h).
+
+    Returns the whole image when its aspect is within :data:`ASPECT_TOLERANCE` of ``aspect``.
+    """
+    own = width / height
+    if abs(own / aspect - 1.0) <= ASPECT_TOLERANCE:
+        return 0, 0, width, height
+    if own > aspect:  # too wide: crop left and right
+        cw = max(1, round(height * aspect))
+        left = (width - cw) // 2
+        return left, 0, left + cw, height
+    ch = max(1, round(width / aspect))
+    top = (height - ch) // 2
+    return 0, top, width, top + ch
+
+
+def read_rgb(path: str | Path, size: tuple[int, int] | None = None) -> np.ndarray:
+    """Decode an image as ``uint8 (H, W, 3)`` RGB, at ``size = (width, height)`` if given.
+
+    See the module docstring for the colour, bit-depth, orientation and cropping rules.
+
+    Raises:
+        OSError, ValueError, SyntaxError: The file cannot be decoded.
+    """
+    from PIL import Image, ImageOps
+
+    with Image.open(path) as img:
+        if size is not None and img.format == "JPEG":
+            w0, h0 = img.size
+            tw, th = size
+            if _orientation(img) in (5, 6, 7, 8):
+                tw, th = th, tw
+            left, top, right, bottom = crop_box(w0, h0, tw / th)
+            # Ask for a draft at least as large as the crop needs, in stored orientation.
+            sx, sy = tw / (right - left), th / (bottom - top)
+            if min(sx, sy) <= 0.5:
+                img.draft("RGB", (int(np.ceil(w0 * sx)), int(np.ceil(h0 * sy))))
+        img.load()
+        rgb = _to_rgb8(ImageOps.exif_transpose(img))
+    if size is None:
+        return rgb
+    tw, th = size
+    h, w = rgb.shape[:2]
+    if (w, h) == (tw, th):
+        return rgb
+    left, top, right, bottom = crop_box(w, h, tw / th)
+    out = Image.fromarray(rgb).resize(
+        (tw, th), Image.Resampling.LANCZOS, box=(left, top, right, bottom)
+    )
+    return np.asarray(out, dtype=np.uint8)

@@ -1,0 +1,213 @@
+"""A nerfstudio / instant-ngp ``transforms.json`` scene as a frame set with cameras.
+
+* The json: ``transforms=`` names it (relative to the folder, or absolute); by default the
+  folder's ``transforms.json`` is used if the files it lists exist, else the first other
+  ``transforms*.json`` (sorted by name) whose files exist. A path to a json file also works.
+* Frames: ``frames[].file_path`` relative to the json's folder (a path without suffix also
+  tries ``.png``, ``.jpg`` and ``.jpeg``, as Blender-style files do), sorted in natural order
+  of that path, as nerfstudio does. Names are the file names, or the relative paths with
+  ``/`` turned into ``_`` when file names repeat. Missing or unreadable files are skipped
+  with a warning (``meta["skipped"]``).
+* Cameras: ``transform_matrix`` is camera-to-world in OpenGL axes (x right, y up, z back)
+  and is converted to OpenCV. Intrinsics ``fl_x, fl_y, cx, cy, w, h`` come from the frame or
+  the top level (``camera_angle_x/y`` when a focal length is missing; ``fl_y = fl_x`` and a
+  centred principal point when absent) and are scaled from ``w x h`` to the working size.
+* A json with a ``"conmax3d_synthetic"`` entry (written by
+  :func:`conmax3d.sources.synthetic.make_synthetic_scene`) gives kind ``"synthetic"``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from conmax3d.errors import InputError
+from conmax3d.progress import ProgressCallback
+from conmax3d.registry import SOURCES
+from conmax3d.sources.base import Cameras, FrameRecord, FrameSet
+from conmax3d.sources.imageio import natural_key, read_rgb
+from conmax3d.sources.images import check_long_side, common_working_size, scan_images
+
+log = logging.getLogger(__name__)
+
+#: OpenGL camera axes (x right, y up, z back) -> OpenCV (x right, y down, z forward).
+GL_TO_CV = np.diag([1.0, -1.0, -1.0, 1.0])
+
+_SUFFIXES = (".png", ".jpg", ".jpeg", ".PNG", ".JPG", ".JPEG")
+
+
+def _read_json(path: Path) -> dict[str, Any]:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{path} is not a readable json file: {exc}") from None
+    if not isinstance(data, dict) or not isinstance(data.get("frames"), list):
+        raise InputError(f"{path} has no 'frames' list")
+    return data
+
+
+def _resolve(base: Path, file_path: str) -> Path:
+    p = base / file_path
+    if p.is_file() or p.suffix:
+        return p
+    for s in _SUFFIXES:
+        if (q := p.with_name(p.name + s)).is_file():
+            return q
+    return p
+
+
+def _existing_fraction(path: Path) -> float:
+    try:
+        data = _read_json(path)
+    except InputError:
+        return 0.0
+    frames = [f for f in data["frames"] if isinstance(f, dict) and "file_path" in f]
+    if not frames:
+        return 0.0
+    return sum(_resolve(path.parent, str(f["file_path"])).is_file() for f in frames) / len(frames)
+
+
+def find_transforms(root: Path, transforms: str | Path | None = None) -> Path:
+    """The transforms json to read (see the module docstring).
+
+    Raises:
+        InputError: The named json is missing, or no json lists existing files.
+    """
+    if root.is_file():
+        return root
+    if transforms is not None:
+        p = Path(transforms)
+        p = p if p.is_absolute() else root / p
+        if not p.is_file():
+            raise InputError(f"{p} does not exist")
+        return p
+    cands = [root / "transforms.json"] if (root / "transforms.json").is_file() else []
+    cands += sorted(p for p in root.glob("transforms*.json") if p.name != "transforms.json")
+    if not cands:
+        raise InputError(f"{root} has no transforms.json")
+    scores = [(_existing_fraction(c), -i) for i, c in enumerate(cands)]
+    best = max(range(len(cands)), key=lambda i: scores[i])
+    if scores[best][0] == 0.0:
+        names = ", ".join(c.name for c in cands)
+        raise InputError(f"{root}: the images listed in {names} do not exist")
+    if best != 0:
+        log.info(
+            "%s: using %s (the files of %s are missing)", root, cands[best].name, cands[0].name
+        )
+    return cands[best]
+
+
+def _intrinsics(
+    frame: dict[str, Any], top: dict[str, Any], image_size: tuple[int, int]
+) -> tuple[np.ndarray, tuple[float, float]]:
+    """``(K, (w, h))`` of one frame at the json's resolution."""
+
+    def get(key: str) -> Any:
+        return frame.get(key, top.get(key))
+
+    w = float(get("w") or image_size[0])
+    h = float(get("h") or image_size[1])
+    fx, fy = get("fl_x"), get("fl_y")
+    if fx is None and get("camera_angle_x") is not None:
+        fx = 0.5 * w / math.tan(0.5 * float(get("camera_angle_x")))
+    if fy is None and get("camera_angle_y") is not None:
+        fy = 0.5 * h / math.tan(0.5 * float(get("camera_angle_y")))
+    if fx is None and fy is None:
+        raise InputError("transforms json has no focal length (fl_x / camera_angle_x)")
+    fx = float(fx if fx is not None else fy)
+    fy = float(fy if fy is not None else fx)
+    cx = float(get("cx") if get("cx") is not None else w / 2.0)
+    cy = float(get("cy") if get("cy") is not None else h / 2.0)
+    K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+    return K, (w, h)
+
+
+@SOURCES.register("nerfstudio")
+def open_nerfstudio(
+    path: str | Path,
+    *,
+    long_side: int | None = 504,
+    transforms: str | Path | None = None,
+    progress: ProgressCallback | None = None,
+) -> FrameSet:
+    """Open a folder with a ``transforms.json`` (nerfstudio / instant-ngp format).
+
+    Args:
+        path: The folder, or the json file itself.
+        long_side: Working resolution: long side in pixels (never upscaled); None: native.
+        transforms: Which json to read, relative to the folder or absolute.
+        progress: Progress callback for the decoding check (stage ``"scan"``).
+
+    Raises:
+        InputError: No usable json, or none of its images can be read.
+    """
+    long_side = check_long_side(long_side)
+    root = Path(path)
+    jpath = find_transforms(root, transforms)
+    data = _read_json(jpath)
+    base = jpath.parent
+    frames = [f for f in data["frames"] if isinstance(f, dict) and "file_path" in f]
+    frames.sort(key=lambda f: natural_key(os.path.normpath(str(f["file_path"]))))
+    paths = [_resolve(base, str(f["file_path"])) for f in frames]
+    missing = [str(f["file_path"]) for f, p in zip(frames, paths, strict=True) if not p.is_file()]
+    present = [i for i, p in enumerate(paths) if p.is_file()]
+    if missing:
+        log.warning(
+            "%s: %d listed image(s) do not exist: %s",
+            jpath,
+            len(missing),
+            ", ".join(missing[:10]) + (" ..." if len(missing) > 10 else ""),
+        )
+    kept_local, sizes, skipped = scan_images([paths[i] for i in present], progress=progress)
+    kept = [present[i] for i in kept_local]
+    if not kept:
+        raise InputError(f"{jpath}: none of its {len(frames)} images can be read")
+    ref, size = common_working_size(sizes, long_side, jpath)
+
+    c2w = np.zeros((len(kept), 4, 4))
+    K = np.zeros((len(kept), 3, 3))
+    for j, i in enumerate(kept):
+        try:
+            m = np.asarray(frames[i]["transform_matrix"], dtype=np.float64)
+        except (KeyError, ValueError, TypeError):
+            raise InputError(
+                f"{jpath}: frame {frames[i]['file_path']} has no valid transform_matrix"
+            ) from None
+        if m.shape == (3, 4):
+            m = np.vstack([m, [0.0, 0.0, 0.0, 1.0]])
+        if m.shape != (4, 4) or not np.all(np.isfinite(m)):
+            raise InputError(f"{jpath}: frame {frames[i]['file_path']} has a bad transform_matrix")
+        c2w[j] = m @ GL_TO_CV
+        k, (w, h) = _intrinsics(frames[i], data, sizes[kept_local[j]])
+        K[j] = k
+        K[j, 0, :] *= size[0] / w
+        K[j, 1, :] *= size[1] / h
+
+    names = [paths[i].name for i in kept]
+    if len(set(names)) != len(names):
+        names = [Path(os.path.relpath(paths[i], base)).as_posix().replace("/", "_") for i in kept]
+        dup = [n for n, c in Counter(names).items() if c > 1]
+        if dup:
+            raise InputError(f"{jpath} lists the same image more than once: {dup[0]}")
+    records = [
+        FrameRecord(name=n, path=paths[i], source_path=paths[i])
+        for n, i in zip(names, kept, strict=True)
+    ]
+    kind = "synthetic" if "conmax3d_synthetic" in data else "nerfstudio"
+    meta = {"transforms": jpath, "skipped": [*missing, *skipped], "native_size": ref}
+    return FrameSet(
+        kind=kind,
+        root=root,
+        records=records,
+        size=size,
+        loader=read_rgb,
+        cameras=Cameras(c2w=c2w, K=K),
+        meta=meta,
+    )

@@ -1,0 +1,52 @@
+"""Shared fixtures: where the real data is, and a small generated scene."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def data_dir() -> Path:
+    return Path(os.environ.get("CONMAX3D_DATA", REPO.parent / "shared" / "data"))
+
+
+@pytest.fixture(scope="session")
+def shared_data() -> Path:
+    d = data_dir()
+    if not (d / "README.md").exists():
+        pytest.skip(f"real data not found at {d} (set CONMAX3D_DATA)")
+    return d
+
+
+@pytest.fixture(autouse=True)
+def _isolated_cache(tmp_path_factory, monkeypatch):
+    # Never touch the user's ~/.cache from tests; one cache per session keeps reruns fast.
+    monkeypatch.setenv("CONMAX3D_CACHE", str(tmp_path_factory.getbasetemp() / "cache"))
+
+
+@pytest.fixture(scope="session")
+def synthetic_scene(tmp_path_factory) -> Path:
+    from conmax3d.sources.synthetic import make_synthetic_scene
+
+    return make_synthetic_scene(tmp_path_factory.mktemp("synthetic"), n_frames=12, seed=0)
+
+
+@pytest.fixture
+def tree_digest():
+    """A function hashing every file's relative path, bytes and mode under a folder."""
+    return _tree_digest
+
+
+def _tree_digest(path: Path) -> str:
+    h = hashlib.sha256()
+    for p in sorted(path.rglob("*")):
+        h.update(str(p.relative_to(path)).encode())
+        if p.is_file():
+            h.update(p.read_bytes())
+            h.update(str(p.stat().st_mode).encode())
+    return h.hexdigest()
