@@ -1,0 +1,80 @@
+"""The ``sharpness`` baseline: the sharpest frame of each window (variance of the Laplacian).
+
+The sharp-frame extractors people use before COLMAP (sharp-frames' ``batched`` mode,
+instant-ngp's ``sharpness``) score a frame by the variance of its Laplacian. Here the score
+is computed on the luma (ITU-R BT.601 weights) of the frame at the working resolution, with
+the 4-neighbour Laplacian of ``scipy.ndimage.laplace`` (reflected borders). The pool, in
+input order, is cut into ``k`` consecutive windows of near-equal size and the highest-scoring
+frame of each is kept (ties: the lowest index). ``Pick.score`` is the score.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from conmax3d.errors import check_int
+from conmax3d.progress import track
+from conmax3d.registry import SELECTORS
+from conmax3d.selectors.base import Pick, SelectContext, SelectionResult
+from conmax3d.selectors.uniform import even_windows
+
+if TYPE_CHECKING:
+    from conmax3d.sources.base import FrameSet
+
+_LUMA = np.array([0.299, 0.587, 0.114])
+
+
+def laplacian_variance(image: np.ndarray) -> float:
+    """Variance of the Laplacian of an image's luma (intensities in ``[0, 255]``).
+
+    Args:
+        image: ``(H, W, 3)`` RGB or ``(H, W)`` grayscale.
+    """
+    from scipy import ndimage
+
+    img = np.asarray(image, dtype=np.float64)
+    gray = img @ _LUMA if img.ndim == 3 else img
+    return float(ndimage.laplace(gray, mode="reflect").var())
+
+
+@SELECTORS.register("sharpness")
+@dataclass
+class SharpnessSelector:
+    """Sharpest frame (variance of the Laplacian) of each consecutive window."""
+
+    name: str = "sharpness"
+
+    def select(self, frames: FrameSet, k: int, ctx: SelectContext) -> SelectionResult:
+        """Pick one frame from each of ``min(k, len(pool))`` consecutive pool windows."""
+        k = check_int("k", k, low=1)
+        t0 = time.perf_counter()
+        pool = ctx.pool_indices(len(frames))
+        scores = {
+            i: laplacian_variance(frames.load(i))
+            for i in track(pool, "sharpness", len(pool), ctx.progress)
+        }
+        t1 = time.perf_counter()
+        picks = []
+        for window in even_windows(pool, k):
+            s = np.array([scores[i] for i in window])
+            j = int(np.argmax(s))
+            picks.append(Pick(index=window[j], score=float(s[j])))
+        return SelectionResult(
+            method=self.name,
+            picks=picks,
+            params={},
+            stats={
+                "pool_size": len(pool),
+                "score_min": min(scores.values()) if scores else None,
+                "score_max": max(scores.values()) if scores else None,
+            },
+            artifacts={
+                "sharpness": np.array([scores[i] for i in pool]),
+                "sharpness_index": np.array(pool, dtype=np.int32),
+            },
+            timings={"scores": t1 - t0, "select": time.perf_counter() - t1},
+        )
