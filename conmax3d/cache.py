@@ -79,7 +79,7 @@ class Cache:
             p.parent.mkdir(parents=True, exist_ok=True)
             fd, tmp = tempfile.mkstemp(dir=p.parent, suffix=".tmp")
             with os.fdopen(fd, "wb") as f:
-                np.savez(f, **arrays)
+                np.savez(f, **arrays)  # type: ignore[arg-type]  # numpy stubs
             os.replace(tmp, p)
         except OSError as exc:
             log.warning("could not write cache entry %s: %s", p, exc)

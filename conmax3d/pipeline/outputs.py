@@ -163,7 +163,7 @@ def write_selection(sel: Selection, out: Path, *, link: bool = False,
         if sel.result.artifacts:
             (tmp / "artifacts").mkdir()
             np.savez_compressed(tmp / "artifacts" / f"{sel.result.method}.npz",
-                                **sel.result.artifacts)
+                                **sel.result.artifacts)  # type: ignore[arg-type]
         (tmp / "selection.json").write_text(json.dumps(sel.to_dict(), indent=2) + "\n")
         if out.exists():
             trash = out.resolve().parent / f".{out.name}.old-{os.getpid()}"

@@ -18,6 +18,10 @@ from conmax3d.sources.base import FrameSet
 
 log = logging.getLogger(__name__)
 
+#: Frames sampled from a video when no sampling option is given: enough for any k a
+#: reconstruction uses, while a long 60 fps clip stays minutes, not hours, of work.
+DEFAULT_VIDEO_FRAMES = 300
+
 
 @dataclass
 class Selection:
@@ -97,7 +101,8 @@ def select(
         use_cache: False disables the on-disk cache.
         long_side: Working resolution (long side in pixels).
         downscale: LLFF: use ``images_<downscale>``.
-        every, fps, max_frames: Video pre-sampling.
+        every, fps, max_frames: Video pre-sampling (none given: at most
+            ``DEFAULT_VIDEO_FRAMES`` frames, evenly spread over the clip).
         progress: Progress callback.
 
     Returns:
@@ -110,7 +115,7 @@ def select(
     """
     k = check_int("k", k, low=1)
     seed = check_int("seed", seed, low=0)
-    from conmax3d.sources import open_source
+    from conmax3d.sources import detect_kind, open_source
 
     selector = SELECTORS.create(method, **(params or {}))
     t_start = time.perf_counter()
@@ -118,6 +123,11 @@ def select(
     if isinstance(source, FrameSet):
         frames = source
     else:
+        if every is None and fps is None and max_frames is None and Path(source).is_file() \
+                and detect_kind(Path(source)) == "video":
+            max_frames = DEFAULT_VIDEO_FRAMES
+            log.info("video: sampling at most %d frames evenly (use --every, --fps or "
+                     "--max-frames to choose)", max_frames)
         frames = open_source(source, long_side=long_side, downscale=downscale, every=every,
                              fps=fps, max_frames=max_frames, cache_dir=cache_root)
     t_open = time.perf_counter() - t_start

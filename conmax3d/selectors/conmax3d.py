@@ -41,7 +41,10 @@ class ConMax3D:
         reduce: Reduction before HDBSCAN (``"pca"`` or ``"none"``).
         dims: Dimensions kept by the reduction.
         min_cluster_size: HDBSCAN minimum cluster size (default ``max(2, N // 4)``).
-        min_samples: HDBSCAN ``min_samples`` (default: ``min_cluster_size``).
+        min_samples: HDBSCAN ``min_samples``. Default 3, not scikit-learn's
+            ``min_cluster_size``: with N // 4 as the cluster size that smoothing made 34-45%
+            of the segments outliers on flower and horns, 3 gives 9-26% with 22-27
+            concepts and no giant cluster (docs/benchmarks.md, "Concept defaults").
         bitmap_scale: P(i, c) bitmaps are the frame downscaled by this factor.
     """
 
@@ -52,7 +55,7 @@ class ConMax3D:
     reduce: str = "pca"
     dims: int = 16
     min_cluster_size: int | None = None
-    min_samples: int | None = None
+    min_samples: int | None = 3
     bitmap_scale: int = 4
     name: str = field(default="conmax3d", init=False)
 
@@ -184,4 +187,5 @@ class ConMax3DPaper(ConMax3D):
 
     embedder_params: dict[str, Any] = field(default_factory=lambda: {"mode": "crop"})
     reduce: str = "none"
+    min_samples: int | None = None
     name: str = field(default="conmax3d-paper", init=False)

@@ -108,4 +108,6 @@ class FVSSelector:
             params={"first": self.first, "seed": ctx.seed},
             stats={"pool_size": len(pool), "first": order[0] if order else None},
             timings={"select": time.perf_counter() - t0},
+            # The report draws the cameras in a top view from these.
+            artifacts={"centers": centers.astype(np.float32)},
         )

@@ -333,16 +333,22 @@ def make_synthetic_scene(
     return out
 
 
+#: The README's demo scene: big enough for readable figures, small enough to render in
+#: seconds.
+DEMO_SIZE = (320, 240)
+DEMO_FRAMES = 30
+
+
 def default_demo_dir(cache_dir: str | Path | None = None) -> Path:
     """The default demo scene under the cache folder, generated on first use."""
     root = Path(cache_dir) if cache_dir is not None else default_cache_dir()
-    target = root / "demo" / f"synthetic-v{SYNTHETIC_VERSION}"
+    target = root / "demo" / f"synthetic-v{SYNTHETIC_VERSION}-{DEMO_SIZE[0]}x{DEMO_SIZE[1]}"
     if (target / "transforms.json").is_file():
         return target
     target.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=target.parent, prefix=".synthetic-"))
     try:
-        make_synthetic_scene(tmp)
+        make_synthetic_scene(tmp, n_frames=DEMO_FRAMES, size=DEMO_SIZE)
         os.rename(tmp, target)
     except OSError:
         shutil.rmtree(tmp, ignore_errors=True)

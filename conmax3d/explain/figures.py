@@ -1,0 +1,353 @@
+"""The report's figures, drawn with Matplotlib's Agg canvas (no pyplot, no global state).
+
+Each function writes one image file and returns nothing. Photographic figures are JPEG
+(small files for long runs); plots are PNG. Matplotlib and Pillow are imported lazily.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from conmax3d.explain.analysis import LEVELS, OUTLIER_RGB, concept_rgb
+
+JPEG_QUALITY = 82
+
+
+def _figure(width: float, height: float) -> Any:
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=(width, height), dpi=100, layout="constrained")
+
+
+def _save(fig: Any, out: Path, dpi: int = 100) -> None:
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if out.suffix.lower() in (".jpg", ".jpeg"):
+        fig.savefig(out, dpi=dpi, pil_kwargs={"quality": JPEG_QUALITY, "optimize": True})
+    else:
+        fig.savefig(out, dpi=dpi)
+
+
+def resize(
+    img: np.ndarray, width: int, height: int | None = None, *, nearest: bool = False
+) -> np.ndarray:
+    """``img`` scaled to ``width`` pixels wide (and ``height`` high; None: aspect kept)."""
+    from PIL import Image
+
+    h, w = img.shape[:2]
+    if height is None:
+        height = max(1, round(h * width / max(w, 1)))
+    mode = Image.Resampling.NEAREST if nearest else Image.Resampling.LANCZOS
+    pil = Image.fromarray(np.ascontiguousarray(img))
+    return np.asarray(pil.resize((width, height), mode))
+
+
+def read_image(path: Path) -> np.ndarray:
+    """An image file as ``uint8 (H, W, 3)`` RGB."""
+    from PIL import Image
+
+    with Image.open(path) as im:
+        return np.asarray(im.convert("RGB"))
+
+
+def save_jpeg(img: np.ndarray, out: Path, box: tuple[int, int] | None = None) -> None:
+    """Write ``img`` as a JPEG, scaled (aspect kept) to fit ``box`` = (width, height)."""
+    from PIL import Image
+
+    if box is not None:
+        h, w = img.shape[:2]
+        scale = min(box[0] / w, box[1] / h)
+        img = resize(img, max(1, round(w * scale)), max(1, round(h * scale)))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    Image.fromarray(np.ascontiguousarray(img)).save(out, quality=JPEG_QUALITY, optimize=True)
+
+
+def label_rgb(labels: np.ndarray, *, empty: Sequence[float] = (0.0, 0.0, 0.0)) -> np.ndarray:
+    """``uint8 (h, w, 3)``: each pixel in its concept's colour (-1 grey, -2 ``empty``)."""
+    out = np.empty((*labels.shape, 3), dtype=np.float64)
+    out[:] = empty
+    for c in np.unique(labels).tolist():
+        if c == -2:
+            continue
+        out[labels == c] = OUTLIER_RGB if c < 0 else concept_rgb(int(c))
+    return np.round(out * 255).astype(np.uint8)
+
+
+def coverage_curve(
+    out: Path,
+    curve: np.ndarray,
+    k: int,
+    *,
+    ylabel: str,
+    picks_coverage: Sequence[float | None] = (),
+    title: str = "",
+) -> None:
+    """Covered fraction against k, the chosen k and the k of each level in :data:`LEVELS`.
+
+    Args:
+        out: PNG to write.
+        curve: Covered fraction for k = 1..N (already extended to the pool size).
+        k: The chosen budget.
+        ylabel: What the fraction counts.
+        picks_coverage: Coverage after each actual pick (shown when it leaves the curve).
+        title: Figure title.
+    """
+    fig = _figure(9.0, 4.2)
+    ax = fig.add_subplot()
+    n = curve.size
+    ks = np.arange(1, n + 1)
+    ax.plot(
+        np.concatenate([[0], ks]),
+        np.concatenate([[0.0], curve]),
+        color="#1f4e79",
+        lw=2,
+        label="greedy coverage (best k frames for each k)",
+        marker="." if n <= 60 else None,
+    )
+    styles = {0.90: ":", 0.95: "--", 0.99: "-."}
+    for lv in LEVELS:
+        hit = np.nonzero(curve >= lv - 1e-12)[0]
+        if hit.size:
+            kk = int(hit[0]) + 1
+            ax.axhline(lv, color="#999999", lw=0.8, ls=styles[lv])
+            ax.plot([kk], [curve[kk - 1]], "o", color="#555555", ms=5)
+            ax.annotate(
+                f"{lv:.0%} at k={kk}",
+                (kk, curve[kk - 1]),
+                xytext=(6, -14),
+                textcoords="offset points",
+                fontsize=9,
+                color="#333333",
+            )
+    cov = [c for c in picks_coverage if c is not None]
+    if (
+        cov
+        and len(cov) == len(picks_coverage)
+        and np.max(np.abs(np.asarray(cov) - curve[: len(cov)])) > 1e-6
+    ):
+        ax.plot(
+            np.arange(1, len(cov) + 1),
+            cov,
+            "s",
+            color="#d95f02",
+            ms=4,
+            label="coverage of the actual picks",
+        )
+    if 1 <= k <= n:
+        ax.axvline(k, color="#c00000", lw=1.5)
+        ax.plot(
+            [k],
+            [curve[k - 1]],
+            "o",
+            color="#c00000",
+            ms=8,
+            label=f"chosen k = {k}: {curve[k - 1]:.1%}",
+        )
+    from matplotlib.ticker import MaxNLocator
+
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.set_xlim(0, n + 0.5)
+    ax.set_ylim(0, 1.03)
+    ax.set_xlabel("number of selected frames k")
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right", fontsize=9)
+    if title:
+        ax.set_title(title, fontsize=11)
+    _save(fig, out)
+
+
+def frame_explanation(
+    out: Path,
+    frame: np.ndarray,
+    labels: np.ndarray,
+    new: np.ndarray,
+    *,
+    width: int = 320,
+    title: str = "",
+    against: str = "",
+) -> None:
+    """The paper's Figure 5 for one frame: the frame, its concepts, what it newly covers.
+
+    Args:
+        out: JPEG to write.
+        frame: ``uint8 (H, W, 3)`` the frame (any resolution).
+        labels: ``int (h, w)`` concept per bitmap pixel (-1 outlier, -2 no mask).
+        new: ``int (h, w)`` concept a pixel is newly covered for (-2: nothing new).
+        width: Long side of each panel in pixels.
+        title: Figure title.
+        against: What the difference map is computed against, for the panel title.
+    """
+    if frame.shape[0] > frame.shape[1]:  # portrait: the panel's height is the long side
+        width = max(16, round(width * frame.shape[1] / frame.shape[0]))
+    img = resize(frame, width)
+    hh = img.shape[0]
+    # The bitmaps may not have the frame's exact aspect (integer downscaling): stretch them
+    # onto the frame's panel so that masks and frame line up.
+    lab = resize(label_rgb(labels), width, hh, nearest=True)
+    has = resize((labels > -2).astype(np.uint8) * 255, width, hh, nearest=True)[..., None] > 0
+    overlay = np.where(has, 0.35 * img + 0.65 * lab, 0.5 * img).astype(np.uint8)
+    diff = resize(label_rgb(new), width, hh, nearest=True)
+    bw = resize(((new > -2) * 255).astype(np.uint8), width, hh, nearest=True)
+    panels = [
+        (img, "frame"),
+        (overlay, "masks by concept\n(grey: outlier)"),
+        (diff, f"newly covered, by concept\n{against.strip()}"),
+        (np.repeat(bw[..., None], 3, axis=2), "newly covered\n(white)"),
+    ]
+    _compose(out, panels, title)
+
+
+def _compose(out: Path, panels: Sequence[tuple[np.ndarray, str]], title: str) -> None:
+    """Equal-size panels side by side, each with a centred (multi-line) title, as a JPEG.
+
+    Pillow draws it directly: many times faster than a Matplotlib figure, which matters
+    for runs that explain dozens of frames.
+    """
+    from PIL import Image, ImageDraw, ImageFont
+
+    font = ImageFont.load_default(size=13)
+    ph, pw = panels[0][0].shape[:2]
+    pad, gap, line = 8, 10, 16
+    head = (line + 6 if title else 0) + 2 * line + 4
+    canvas = Image.new(
+        "RGB",
+        (2 * pad + len(panels) * pw + (len(panels) - 1) * gap, head + ph + 2 * pad),
+        (255, 255, 255),
+    )
+    draw = ImageDraw.Draw(canvas)
+    if title:
+        draw.text((canvas.width / 2, pad), title, fill=(20, 20, 20), font=font, anchor="ma")
+    for j, (im, name) in enumerate(panels):
+        x = pad + j * (pw + gap)
+        for r, text in enumerate(name.split("\n")[:2]):
+            y = pad + (line + 6 if title else 0) + r * line
+            draw.text((x + pw / 2, y), text, fill=(40, 40, 40), font=font, anchor="ma")
+        canvas.paste(Image.fromarray(np.ascontiguousarray(im)), (x, pad + head))
+        draw.rectangle((x - 1, pad + head - 1, x + pw, pad + head + ph), outline=(60, 60, 60))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    canvas.save(out, quality=JPEG_QUALITY, optimize=True)
+
+
+def crop_row(
+    out: Path, crops: Sequence[np.ndarray], *, height: int = 84, gap: int = 4, max_width: int = 1000
+) -> None:
+    """Mask crops side by side at one height, on white (one gallery row).
+
+    The row is scaled down to at most ``max_width`` pixels so that it fits the page.
+    """
+    from PIL import Image
+
+    widths = [max(1.0, min(c.shape[1] * height / max(c.shape[0], 1), 3.0 * height)) for c in crops]
+    total = sum(widths) + gap * max(len(crops) - 1, 0)
+    scale = min(1.0, max_width / total) if total > 0 else 1.0
+    th = max(8, round(height * scale))
+    tiles = []
+    for c, tw in zip(crops, widths, strict=True):
+        mode = Image.Resampling.NEAREST if c.shape[0] < th / 2 else Image.Resampling.BILINEAR
+        img = Image.fromarray(np.ascontiguousarray(c))
+        tiles.append(img.resize((max(1, round(tw * scale)), th), mode))
+    canvas = Image.new(
+        "RGB",
+        (max(sum(t.width for t in tiles) + gap * max(len(tiles) - 1, 0), 1), th),
+        (255, 255, 255),
+    )
+    x = 0
+    for t in tiles:
+        canvas.paste(t, (x, 0))
+        x += t.width + gap
+    out.parent.mkdir(parents=True, exist_ok=True)
+    canvas.save(out, quality=JPEG_QUALITY, optimize=True)
+
+
+def distance_histogram(
+    out: Path,
+    dist: np.ndarray,
+    same: np.ndarray,
+    other: np.ndarray,
+    *,
+    n_segments: int,
+    n_sampled: int,
+) -> None:
+    """Histogram of pairwise embedding distances, all pairs and split by concept."""
+    fig = _figure(9.0, 3.8)
+    ax = fig.add_subplot()
+    hi = float(dist.max()) if dist.size else 1.0
+    bins = np.linspace(0.0, max(hi, 1e-6) * 1.02, 61)
+    ax.hist(dist, bins=bins, density=True, color="#bbbbbb", label=f"all pairs ({dist.size:,})")
+    if same.size:
+        ax.hist(
+            same,
+            bins=bins,
+            density=True,
+            histtype="step",
+            lw=2,
+            color="#d95f02",
+            label=f"same concept ({same.size:,})",
+        )
+    if other.size:
+        ax.hist(
+            other,
+            bins=bins,
+            density=True,
+            histtype="step",
+            lw=2,
+            color="#1f4e79",
+            label=f"different concepts ({other.size:,})",
+        )
+    ax.set_xlabel("Euclidean distance between segment embeddings (L2-normalised: 0 to 2)")
+    ax.set_ylabel("density")
+    sub = (
+        f"{n_sampled:,} of {n_segments:,} segments sampled"
+        if n_sampled < n_segments
+        else f"all {n_segments:,} segments"
+    )
+    ax.set_title(f"Pairwise embedding distances ({sub})", fontsize=11)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=9)
+    _save(fig, out)
+
+
+def camera_topview(out: Path, centers: np.ndarray, picks: Sequence[int]) -> None:
+    """Camera centres on their two main axes (PCA), the selected ones numbered by rank."""
+    c = np.asarray(centers, dtype=np.float64)
+    c = c - c.mean(0)
+    _, _, vt = np.linalg.svd(c, full_matrices=False)
+    xy = c @ vt[:2].T if c.shape[0] > 1 else np.zeros((c.shape[0], 2))
+    fig = _figure(6.5, 5.5)
+    ax = fig.add_subplot()
+    ax.plot(xy[:, 0], xy[:, 1], color="#cccccc", lw=0.8, zorder=0)  # capture order
+    ax.scatter(
+        xy[:, 0], xy[:, 1], s=14, color="#aaaaaa", label="all frames (line: input order)", zorder=1
+    )
+    p = np.asarray(list(picks), dtype=int)
+    if p.size:
+        ax.scatter(
+            xy[p, 0],
+            xy[p, 1],
+            s=70,
+            color="#c00000",
+            edgecolor="white",
+            label="selected (number: pick order)",
+            zorder=2,
+        )
+        if p.size <= 60:
+            for r, i in enumerate(p.tolist(), start=1):
+                ax.annotate(
+                    str(r),
+                    xy[i],
+                    xytext=(5, 4),
+                    textcoords="offset points",
+                    fontsize=8,
+                    color="#800000",
+                )
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("main axis 1 of the camera centres")
+    ax.set_ylabel("main axis 2")
+    ax.set_title("Camera positions, top view", fontsize=11)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=9, loc="best")
+    _save(fig, out)

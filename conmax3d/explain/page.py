@@ -1,0 +1,285 @@
+"""The report page: its general sections (summary, budget, strip, cameras) and the shell.
+
+A :class:`Page` holds the run, the figure folder and the HTML of the sections added so far;
+the ConMax3D sections live in :mod:`conmax3d.explain.concept_sections`.
+"""
+
+from __future__ import annotations
+
+import logging
+import re
+from pathlib import Path
+
+import numpy as np
+
+from conmax3d.explain import analysis as an
+from conmax3d.explain import figures as fg
+from conmax3d.explain.htmlparts import CSS, FIG_DIR, chip, esc, kv, num, short
+from conmax3d.explain.rundata import RunData
+
+log = logging.getLogger(__name__)
+
+
+class Page:
+    """Accumulates the sections and writes the figures of one report."""
+
+    def __init__(self, run: RunData, fig_dir: Path) -> None:
+        self.run = run
+        self.fig_dir = fig_dir
+        self.parts: list[str] = []
+
+    def rel(self, name: str) -> str:
+        return f"{FIG_DIR}/{name}"
+
+    def frame_image(self, index: int) -> np.ndarray | None:
+        path = self.run.image_path(index)
+        if path is not None:
+            try:
+                return fg.read_image(path)
+            except OSError as exc:
+                log.warning("cannot read %s: %s", path, exc)
+        return self.run.thumb(index)
+
+    # ------------------------------------------------------------------ sections
+
+    def summary(self) -> None:
+        sel, run = self.run.selection, self.run
+        inp = sel.get("input") or {}
+        size = inp.get("size")
+        params = dict(sel.get("params") or {})
+        seed = params.pop("seed", None)
+        stats = dict(sel.get("stats") or {})
+        rows = [
+            (
+                "input",
+                f"{esc(inp.get('path', '?'))} <span class='sub'>({esc(inp.get('kind', '?'))}"
+                f", {num(run.n_frames)} frames"
+                + (f", working size {size[0]}&times;{size[1]}" if size else "")
+                + ")</span>",
+            ),
+            (
+                "candidate pool",
+                "all frames" if sel.get("pool") is None else f"{len(sel['pool'])} frames",
+            ),
+            ("method", f"<b>{esc(run.method)}</b>"),
+            (
+                "k",
+                f'<span id="k">{num(sel.get("k", len(run.picks)))}</span>'
+                + (
+                    f" (asked for {num(sel.get('k_requested'))})"
+                    if sel.get("k_requested") not in (None, sel.get("k"))
+                    else ""
+                ),
+            ),
+            ("parameters", ", ".join(f"{esc(k)}={esc(v)}" for k, v in params.items()) or "-"),
+            ("seed", num(seed)),
+        ]
+        srows = []
+        if "n_concepts" in stats:
+            srows.append(("concepts", f'<span id="n-concepts">{num(stats["n_concepts"])}</span>'))
+        if "outlier_fraction" in stats:
+            of = stats["outlier_fraction"]
+            srows.append(
+                (
+                    "outlier fraction",
+                    f'<span id="outlier-fraction">{of:.1%}</span> of segments fit no concept'
+                    if isinstance(of, int | float)
+                    else esc(of),
+                )
+            )
+        for key, val in stats.items():
+            if key in ("n_concepts", "outlier_fraction"):
+                continue
+            label = (key[2:] if key.startswith("n_") else key).replace("_", " ")
+            if isinstance(val, float) and ("coverage" in key or "fraction" in key):
+                srows.append((label, f"{val:.1%}"))
+            else:
+                srows.append((label, short(val)))
+        timings = dict(sel.get("timings") or {})
+        total = timings.pop("total", None)
+        trows = [
+            (k, f"{v:.2f} s" if isinstance(v, int | float) else esc(v)) for k, v in timings.items()
+        ]
+        if total is not None:
+            trows.append(("total", f"<b>{total:.2f} s</b>"))
+        self.parts.append(
+            "<h2 id='summary'>Summary</h2><div class='cols'><div class='wide'><h3>Run</h3>"
+            + kv(rows)
+            + "</div>"
+            + (f"<div><h3>Selector statistics</h3>{kv(srows)}</div>" if srows else "")
+            + (f"<div><h3>Time per stage</h3>{kv(trows)}</div>" if trows else "")
+            + "</div>"
+        )
+        warns = list(sel.get("warnings") or [])
+        for w in warns:
+            self.parts.append(f"<div class='warn'>{esc(w)}</div>")
+
+    def curve(self) -> None:
+        run = self.run
+        curve = run.curve
+        if curve is None or curve.size == 0:
+            return
+        k = len(run.picks)
+        n = max(run.pool_size, curve.size, k)
+        full = an.full_curve(curve, n)
+        pcm = run.method == "pcm"
+        quantity = "3D points" if pcm else "concept-pixels"
+        pts = (run.selection.get("stats") or {}).get("pool_points")
+        if pcm and isinstance(pts, int | float):
+            ylabel = f"covered 3D points (fraction of {int(pts):,})"
+        elif pcm:
+            ylabel = "covered 3D points (fraction of all)"
+        else:
+            ylabel = "covered concept-pixels (fraction of all)"
+        n_filled = sum(bool(p.get("filled")) for p in run.picks)
+        adv = an.budget_advice(curve, k, n_filled=n_filled, quantity=quantity)
+        fg.coverage_curve(
+            self.fig_dir / "coverage.png",
+            full,
+            k,
+            ylabel=ylabel,
+            picks_coverage=[p.get("coverage") for p in run.picks],
+            title=f"How much of the scene k frames cover ({run.method})",
+        )
+        levels = "".join(
+            f"<tr><th>{lv:.0%}</th><td class='lvl' data-level='{lv}'>"
+            f"{'k = ' + str(kk) if kk else 'not reached'}</td></tr>"
+            for lv, kk in adv.levels.items()
+        )
+        what = (
+            "3D points (of the SfM model) seen by the selected frames"
+            if pcm
+            else "concept-pixels: for every concept, the pixels (at the coverage bitmap "
+            "resolution) where some selected frame shows that concept"
+        )
+        self.parts.append(
+            "<h2 id='budget'>Is k right? The coverage curve</h2>"
+            f"<div class='verdict v-{adv.verdict}' id='verdict' data-verdict='{adv.verdict}'>"
+            f"{esc(adv.text)}</div>"
+            f"<div class='cols'><figure class='fig' style='flex:1 1 700px'>"
+            f"<img src='{self.rel('coverage.png')}' alt='coverage curve'>"
+            f"<figcaption>Covered {esc(what)}, as a fraction of what all "
+            f"{num(run.pool_size)} candidate frames together cover, for the best k frames "
+            "found greedily (each step adds the frame that covers the most that is still "
+            "uncovered). The red line is the chosen k; where the curve flattens, more frames "
+            "add little. Coverage reaches 100% once every frame's content is covered.</figcaption>"
+            f"</figure><table class='kv' style='margin-top:12px'><tr><th>coverage</th>"
+            "<th>frames needed</th></tr>"
+            f"{levels}<tr><th>at chosen k</th><td id='coverage-at-k'>{adv.coverage:.1%}</td>"
+            "</tr></table></div>"
+        )
+
+    def strip(self, max_strip: int) -> None:
+        run = self.run
+        picks = run.picks
+        unit = (
+            "concept-pixels"
+            if run.conmax3d is not None
+            else ("new 3D points" if run.method == "pcm" else "")
+        )
+        cards = []
+        for rank, p in enumerate(picks[:max_strip], start=1):  # position, whatever "rank" base
+            idx = int(p["index"])
+            img = self.frame_image(idx)
+            name = f"strip_{rank:04d}.jpg"
+            if img is not None:
+                fg.save_jpeg(img, self.fig_dir / name, box=(300, 225))
+                pic = f"<img src='{self.rel(name)}' alt='{esc(p.get('name', idx))}'>"
+            else:
+                pic = "<div class='sub'>(no image)</div>"
+            lines = [
+                f"<div class='rank'>#{rank}</div>",
+                f"<div class='name'>{esc(p.get('name', run.names[idx]))} (frame {idx})</div>",
+            ]
+            if p.get("gain") is not None:
+                lines.append(f"<div>gain <b class='gain'>{num(p['gain'])}</b> {unit}</div>")
+            if p.get("coverage") is not None:
+                lines.append(
+                    f"<div>coverage after: <span class='cov'>{p['coverage']:.1%}</span></div>"
+                )
+            if p.get("score") is not None:
+                lines.append(f"<div>score {num(p['score'])}</div>")
+            newc = list(p.get("new_concepts") or [])
+            if newc:
+                lines.append(
+                    "<div>new concepts: "
+                    + "".join(chip(c) for c in newc[:24])
+                    + (f" +{len(newc) - 24}" if len(newc) > 24 else "")
+                    + "</div>"
+                )
+            if p.get("filled"):
+                lines.append("<div><span class='badge'>fill rule</span></div>")
+            cards.append(
+                f"<figure class='pick' data-rank='{rank}' data-index='{idx}' "
+                f"data-gain='{esc(p.get('gain'))}'>{pic}{''.join(lines)}</figure>"
+            )
+        more = (
+            f"<p class='sub'>The first {max_strip} of {len(picks)} picks are shown; the "
+            "rest are in selection.json.</p>"
+            if len(picks) > max_strip
+            else ""
+        )
+        gain_txt = (
+            f" <b>gain</b> is the marginal utility of the frame when it was picked: "
+            f"the {unit} it covers that no earlier pick covered."
+            if unit
+            else ""
+        )
+        self.parts.append(
+            "<h2 id='picks'>Selected frames, in pick order</h2>"
+            f"<p class='cap'>The {len(picks)} frames written to images/ and image_list.txt, "
+            f"in the order the selector chose them.{gain_txt}"
+            + (
+                " <b>new concepts</b> are concepts no earlier pick showed."
+                if run.conmax3d is not None
+                else ""
+            )
+            + f"</p><div class='strip' id='strip'>{''.join(cards)}</div>{more}"
+        )
+
+    def cameras(self) -> None:
+        fvs = self.run.artifacts.get("fvs") or {}
+        centers = fvs.get("centers")
+        if centers is None:
+            for arrs in self.run.artifacts.values():
+                if "centers" in arrs:
+                    centers = arrs["centers"]
+                    break
+        if centers is None or np.asarray(centers).ndim != 2 or len(centers) < 2:
+            if self.run.method == "fvs":
+                self.parts.append(
+                    "<div class='warn'>This FVS run stored no camera centres "
+                    "(artifacts/fvs.npz: centers), so no camera plot.</div>"
+                )
+            return
+        fg.camera_topview(self.fig_dir / "cameras.png", np.asarray(centers), self.run.pick_indices)
+        self.parts.append(
+            "<h2 id='cameras'>Camera positions</h2><figure class='fig'>"
+            f"<img src='{self.rel('cameras.png')}' alt='camera positions'><figcaption>Every "
+            "camera centre seen from above (projected on the two directions in which the "
+            "cameras spread most), the selected ones in red, numbered in pick order. A good "
+            "selection spreads over the whole capture path.</figcaption></figure>"
+        )
+
+    def nav(self) -> str:
+        """Links to the sections the page has."""
+        found = re.findall(r"<h2 id='([\w-]+)'>(.*?)</h2>", "".join(self.parts))
+        links = "".join(f"<a href='#{i}'>{re.sub(r'<[^>]+>', '', t)}</a>" for i, t in found)
+        return f"<nav>{links}</nav>" if links else ""
+
+    def html(self) -> str:
+        sel = self.run.selection
+        inp = sel.get("input") or {}
+        title = f"conmax3d report: {Path(str(inp.get('path', self.run.run_dir))).name}"
+        return (
+            "<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
+            f"<meta name='viewport' content='width=device-width'><title>{esc(title)}</title>"
+            f"<style>{CSS}</style></head><body><main><h1>{esc(title)}</h1>"
+            f"<p class='sub'>{esc(len(self.run.picks))} of {esc(self.run.n_frames)} frames "
+            f"selected by <b>{esc(self.run.method)}</b> &middot; written "
+            f"{esc(sel.get('created', '?'))} by conmax3d {esc(sel.get('conmax3d_version', '?'))}"
+            f"</p>{self.nav()}"
+            + "\n".join(self.parts)
+            + "<footer>Made from selection.json and artifacts/ of this run folder; nothing was "
+            "recomputed. Figures are in report/.</footer></main></body></html>\n"
+        )
