@@ -194,10 +194,14 @@ def cmd_bench(a: argparse.Namespace) -> int:
 
         print(summarize(Path(a.results)))
         return 0
-    cfg = harness.load_config(Path(a.config))
+    from conmax3d.bench.summarize import summarize
+
+    cfg = harness.BenchConfig.load(Path(a.config))
+    if a.data_dir:
+        cfg.data_dir = a.data_dir
     results = Path(a.results or "bench_results")
     runs = harness.run_bench(cfg, results, overwrite=a.overwrite, progress=_Bars(not a.quiet))
-    print(f"{len(runs)} runs in {results}")
+    print(f"{len(runs)} runs in {results}; summary: {summarize(results)}")
     return 0
 
 
@@ -231,6 +235,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("config", help="config file (TOML/YAML), or `summarize`")
     b.add_argument("results", nargs="?", help="results folder (default bench_results)")
     b.add_argument("--overwrite", action="store_true", help="rerun finished runs")
+    b.add_argument("--data-dir", default=None,
+                   help="folder relative scene paths resolve against (default $CONMAX3D_DATA)")
     sub.add_parser("list", help="list the registered components")
     return parser
 

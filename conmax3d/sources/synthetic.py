@@ -335,8 +335,8 @@ def make_synthetic_scene(
 
 #: The README's demo scene: big enough for readable figures, small enough to render in
 #: seconds.
-DEMO_SIZE = (320, 240)
-DEMO_FRAMES = 30
+DEMO_SIZE = (256, 192)
+DEMO_FRAMES = 24
 
 
 def default_demo_dir(cache_dir: str | Path | None = None) -> Path:

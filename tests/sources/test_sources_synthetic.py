@@ -67,9 +67,9 @@ def test_objects_are_distinct_regions(synthetic_scene):
 
 def test_demo_dir_is_generated_once_and_fast(tmp_path):
     t = time.perf_counter()
-    d = default_demo_dir(tmp_path / "cache")  # 24 frames of 160x120
-    # About 3 s on an idle core; generous here because tests share a busy machine.
-    assert time.perf_counter() - t < 20
+    d = default_demo_dir(tmp_path / "cache")  # 24 frames of 256x192
+    # About 8 s on an idle core; generous here because tests share a busy machine.
+    assert time.perf_counter() - t < 90
     assert (d / "transforms.json").is_file() and d.is_relative_to(tmp_path / "cache")
     stamp = (d / "frame_0000.png").stat().st_mtime_ns
     assert default_demo_dir(tmp_path / "cache") == d
