@@ -129,7 +129,8 @@ def select(
             log.info("video: sampling at most %d frames evenly (use --every, --fps or "
                      "--max-frames to choose)", max_frames)
         frames = open_source(source, long_side=long_side, downscale=downscale, every=every,
-                             fps=fps, max_frames=max_frames, cache_dir=cache_root)
+                             fps=fps, max_frames=max_frames, cache_dir=cache_root,
+                             progress=progress)
     t_open = time.perf_counter() - t_start
     warnings = [f"skipped frames that are missing or unreadable: {', '.join(frames.meta['skipped'])}"] if \
         frames.meta.get("skipped") else []
