@@ -6,16 +6,22 @@ the traceback.
 
 from __future__ import annotations
 
-import argparse
-import logging
-import sys
-import time
-from collections.abc import Sequence
-from pathlib import Path
-from typing import Any
+import os
 
-from conmax3d._version import __version__
-from conmax3d.errors import ConMax3DError, UsageError
+# OpenMP threads that spin while waiting made torch 10-30x slower when the other core was
+# busy (docs/benchmarks.md); it must be set before torch or the rasterizer start.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+import argparse  # noqa: E402
+import logging  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from collections.abc import Sequence  # noqa: E402
+from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
+
+from conmax3d._version import __version__  # noqa: E402
+from conmax3d.errors import ConMax3DError, UsageError  # noqa: E402
 
 log = logging.getLogger("conmax3d")
 

@@ -217,7 +217,7 @@ def test_two_threads_match_one_and_are_reproducible():
 
 
 def test_non_finite_and_far_away_gaussians_are_skipped():
-    means, conics, opac, colors, depths, bg, radii, width, height, _ = random_case(13, n=20)
+    means, conics, opac, colors, depths, _, radii, width, height, _ = random_case(13, n=20)
     ref, _ = rasterize(means, conics, opac, colors, depths, radii, width, height)
     extra_means = torch.tensor(
         [[float("nan"), 3.0], [1e30, 5.0], [-1e30, 5.0], [5.0, 5.0]], dtype=torch.float64
