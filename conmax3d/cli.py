@@ -12,16 +12,16 @@ import os
 # busy (docs/benchmarks.md); it must be set before torch or the rasterizer start.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
-import argparse  # noqa: E402
-import logging  # noqa: E402
-import sys  # noqa: E402
-import time  # noqa: E402
-from collections.abc import Sequence  # noqa: E402
-from pathlib import Path  # noqa: E402
-from typing import Any  # noqa: E402
+import argparse
+import logging
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
 
-from conmax3d._version import __version__  # noqa: E402
-from conmax3d.errors import ConMax3DError, UsageError  # noqa: E402
+from conmax3d._version import __version__
+from conmax3d.errors import ConMax3DError, UsageError
 
 log = logging.getLogger("conmax3d")
 

@@ -16,7 +16,9 @@ def no_progress(stage: str, done: int, total: int) -> None:
     """The default callback: report nothing."""
 
 
-def track(items: Iterable[T], stage: str, total: int, callback: ProgressCallback | None) -> Iterator[T]:
+def track(
+    items: Iterable[T], stage: str, total: int, callback: ProgressCallback | None
+) -> Iterator[T]:
     """Yield ``items`` while reporting progress of ``stage`` to ``callback``."""
     cb = callback or no_progress
     cb(stage, 0, total)

@@ -85,6 +85,56 @@ def _mask_boxes(masks: np.ndarray) -> np.ndarray:
     return boxes
 
 
+class _LazyFrame:
+    """Decodes frame ``i`` on first use only, so that cache hits decode nothing."""
+
+    def __init__(self, frames: FrameSet, index: int, timings: dict[str, float]) -> None:
+        self.frames, self.index, self.timings = frames, index, timings
+        self._image: np.ndarray | None = None
+
+    def get(self) -> np.ndarray:
+        if self._image is None:
+            t0 = time.perf_counter()
+            self._image = self.frames.load(self.index)
+            self.timings["decode"] += time.perf_counter() - t0
+        return self._image
+
+
+def _frame_segments(
+    frames: FrameSet, i: int, segmenter: Segmenter, embedder: Embedder, hw: tuple[int, int],
+    seg_key: dict[str, Any], emb_key: dict[str, Any], cache: Cache | None,
+    t: dict[str, float],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Masks ``(n, H, W)``, thumbnail and embeddings of frame ``i``, through the cache."""
+    h = frames.content_hash(i)
+    image = _LazyFrame(frames, i, t)
+
+    def run_segment() -> dict[str, np.ndarray]:
+        img = image.get()
+        t0 = time.perf_counter()
+        masks = segmenter.segment(img)
+        t["segment"] += time.perf_counter() - t0
+        return {"packed": np.packbits(masks.reshape(masks.shape[0], -1), axis=1),
+                "shape": np.array(masks.shape, dtype=np.int64),
+                "thumb": downsample_image(img, hw)}
+
+    seg = cached(cache, "masks", {**seg_key, "frame": h}, run_segment)
+    shape = tuple(int(v) for v in seg["shape"])
+    masks = np.unpackbits(seg["packed"], axis=1, count=shape[1] * shape[2]).astype(bool)
+    masks = masks.reshape(shape)
+    thumb = seg["thumb"] if seg["thumb"].shape[:2] == hw else downsample_image(image.get(), hw)
+
+    def run_embed() -> dict[str, np.ndarray]:
+        img = image.get()
+        t0 = time.perf_counter()
+        emb = embedder.embed(img, masks) if masks.shape[0] else np.zeros((0, 1), np.float32)
+        t["embed"] += time.perf_counter() - t0
+        return {"embeddings": np.asarray(emb, dtype=np.float32)}
+
+    emb = cached(cache, "embeddings", {**emb_key, "frame": h}, run_embed)["embeddings"]
+    return masks, thumb, emb
+
+
 def compute_segments(
     frames: FrameSet,
     segmenter: Segmenter,
@@ -112,41 +162,8 @@ def compute_segments(
     for stage in ("decode", "segment", "embed"):
         progress(stage, 0, n)
     for i in range(n):
-        h = frames.content_hash(i)
-        image: np.ndarray | None = None
-
-        def get_image() -> np.ndarray:
-            nonlocal image
-            if image is None:
-                t0 = time.perf_counter()
-                image = frames.load(i)
-                t["decode"] += time.perf_counter() - t0
-            return image
-
-        def run_segment() -> dict[str, np.ndarray]:
-            img = get_image()
-            t0 = time.perf_counter()
-            masks = segmenter.segment(img)
-            t["segment"] += time.perf_counter() - t0
-            return {"packed": np.packbits(masks.reshape(masks.shape[0], -1), axis=1),
-                    "shape": np.array(masks.shape, dtype=np.int64),
-                    "thumb": downsample_image(img, hw)}
-
-        seg = cached(cache, "masks", {**seg_key, "frame": h}, run_segment)
-        shape = tuple(int(v) for v in seg["shape"])
-        masks = np.unpackbits(seg["packed"], axis=1, count=shape[1] * shape[2]).astype(bool)
-        masks = masks.reshape(shape)
-        thumb = seg["thumb"]
-        thumbs[i] = thumb if thumb.shape[:2] == hw else downsample_image(get_image(), hw)
-
-        def run_embed() -> dict[str, np.ndarray]:
-            img = get_image()
-            t0 = time.perf_counter()
-            emb = embedder.embed(img, masks) if masks.shape[0] else np.zeros((0, 1), np.float32)
-            t["embed"] += time.perf_counter() - t0
-            return {"embeddings": np.asarray(emb, dtype=np.float32)}
-
-        emb = cached(cache, "embeddings", {**emb_key, "frame": h}, run_embed)["embeddings"]
+        masks, thumbs[i], emb = _frame_segments(frames, i, segmenter, embedder, hw,
+                                                seg_key, emb_key, cache, t)
         if masks.shape[0]:
             parts["frame"].append(np.full(masks.shape[0], i, dtype=np.int32))
             parts["area"].append(masks.reshape(masks.shape[0], -1).sum(1).astype(np.int32))

@@ -132,8 +132,9 @@ def select(
                              fps=fps, max_frames=max_frames, cache_dir=cache_root,
                              progress=progress)
     t_open = time.perf_counter() - t_start
-    warnings = [f"skipped frames that are missing or unreadable: {', '.join(frames.meta['skipped'])}"] if \
-        frames.meta.get("skipped") else []
+    skipped = frames.meta.get("skipped") or []
+    warnings = [f"skipped frames that are missing or unreadable: {', '.join(skipped)}"] \
+        if skipped else []
     n_pool = len(pool) if pool is not None else len(frames)
     if n_pool == 0:
         raise InputError(f"{frames.root}: no usable frames")
