@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from conmax3d.concepts.hdbscan import REDUCTIONS, cluster_concepts
-from conmax3d.errors import check_choice, check_int
+from conmax3d.errors import check_choice, check_float, check_int
 from conmax3d.registry import EMBEDDERS, SEGMENTERS, SELECTORS
 from conmax3d.selectors.base import Pick, SelectContext, SelectionResult
 from conmax3d.selectors.coverage import concept_elements, new_concepts
@@ -46,6 +46,8 @@ class ConMax3D:
             of the segments outliers on flower and horns, 3 gives 9-26% with 22-27
             concepts and no giant cluster (docs/benchmarks.md, "Concept defaults").
         bitmap_scale: P(i, c) bitmaps are the frame downscaled by this factor.
+        spread: Weight of the pose-free appearance-representation term
+            (:mod:`conmax3d.selectors.spread`); 0, the default, is the paper's objective.
     """
 
     segmenter: str = "felzenszwalb"
@@ -57,12 +59,14 @@ class ConMax3D:
     min_cluster_size: int | None = None
     min_samples: int | None = 3
     bitmap_scale: int = 4
+    spread: float = 0.0
     name: str = field(default="conmax3d", init=False)
 
     def __post_init__(self) -> None:
         check_choice("reduce", self.reduce, REDUCTIONS)
         check_int("dims", self.dims, low=1)
         check_int("bitmap_scale", self.bitmap_scale, low=1)
+        check_float("spread", self.spread, low=0.0)
         if self.min_cluster_size is not None:
             check_int("min_cluster_size", self.min_cluster_size, low=2)
         if self.min_samples is not None:
@@ -92,7 +96,8 @@ class ConMax3D:
         timings["concepts"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         result, order = select_by_coverage(table, concepts.labels, frames_n=len(frames), k=k,
-                                           pool=ctx.pool_indices(len(frames)))
+                                           pool=ctx.pool_indices(len(frames)),
+                                           spread=self.spread)
         timings["select"] = time.perf_counter() - t0
         result.method = self.name
         result.params = self.params()
@@ -122,28 +127,53 @@ def frame_features(table: SegmentTable, n_frames: int) -> np.ndarray:
 
 
 def select_by_coverage(
-    table: SegmentTable, labels: np.ndarray, *, frames_n: int, k: int, pool: list[int]
+    table: SegmentTable, labels: np.ndarray, *, frames_n: int, k: int, pool: list[int],
+    spread: float = 0.0,
 ) -> tuple[SelectionResult, list[int]]:
     """Greedy concept-pixel coverage over ``pool``, then the fill rule if needed.
-
-    Returns:
-        The result and the full greedy order (until nothing is left to gain).
 
     The greedy runs to exhaustion once (its first ``k`` picks are what a run with budget
     ``k`` returns), which also gives the coverage curve for every budget. When the
     objective is exhausted before ``k`` frames, the remaining picks are made by
     farthest-point sampling of the frames' mean embeddings (:func:`farthest_fill`) and
     marked ``filled``.
+
+    Args:
+        spread: Weight of the appearance-representation term (:mod:`.spread`) against
+            concept coverage, both normalised to 1 for the whole set; 0 is the paper's
+            objective. ``Pick.gain`` stays U(S, i) in concept-pixels either way, and
+            ``Pick.score`` holds the combined objective's gain.
+
+    Returns:
+        The result and the full greedy order (until nothing is left to gain).
     """
     items, n_el = concept_elements(table.frame, labels, table.bitmaps, frames_n)
-    steps = greedy_lazy(items, n_el, len(pool), candidates=pool)
+    pool_total = float(np.unique(np.concatenate([items[i] for i in pool])).size) if pool else 0.0
+    if spread > 0 and pool:
+        from conmax3d.selectors.spread import appearance_descriptors, representation_elements
+
+        rep, n_rep = representation_elements(appearance_descriptors(table.thumbs))
+        weights = np.concatenate([np.full(n_el, 1.0 / max(pool_total, 1.0)),
+                                  np.full(n_rep, spread / n_rep)])
+        combined = [np.concatenate([items[i], n_el + rep[i]]) for i in range(frames_n)]
+        steps = greedy_lazy(combined, n_el + n_rep, len(pool), weights=weights,
+                            candidates=pool)
+    else:
+        steps = greedy_lazy(items, n_el, len(pool), candidates=pool)
     order = [s.item for s in steps]
-    total = steps[-1].total if steps else 0.0
-    curve = [s.total / total for s in steps] if total > 0 else []
+    # Concept-pixel gains along the order (equal to the steps' gains when spread == 0).
+    covered = np.zeros(n_el, dtype=bool)
+    gains, totals = [], []
+    for i in order:
+        gains.append(int(np.count_nonzero(~covered[items[i]])))
+        covered[items[i]] = True
+        totals.append((totals[-1] if totals else 0) + gains[-1])
+    curve = [t / pool_total for t in totals] if pool_total > 0 else []
     n_pix = int(np.prod(table.bitmaps.shape[1:]))
     news = new_concepts(items, n_pix, order[:k])
-    picks = [Pick(index=s.item, gain=s.gain, coverage=s.total / total, new_concepts=c)
-             for s, c in zip(steps[:k], news, strict=True)]
+    picks = [Pick(index=i, gain=g, coverage=c, new_concepts=nc,
+                  score=st.gain if spread > 0 else None)
+             for i, g, c, nc, st in zip(order[:k], gains, curve, news, steps, strict=False)]
     warnings = []
     if len(picks) < min(k, len(pool)):
         extra = farthest_fill(frame_features(table, frames_n), order[:k], pool,
@@ -189,3 +219,14 @@ class ConMax3DPaper(ConMax3D):
     reduce: str = "none"
     min_samples: int | None = None
     name: str = field(default="conmax3d-paper", init=False)
+
+
+@SELECTORS.register("conmax3d-spread")
+@dataclass
+class ConMax3DSpread(ConMax3D):
+    """Experimental: ConMax3D plus the appearance-representation term (weight 1), so that
+    frames far along the camera path count (docs/benchmarks.md has its measurements).
+    """
+
+    spread: float = 1.0
+    name: str = field(default="conmax3d-spread", init=False)
