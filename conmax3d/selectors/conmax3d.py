@@ -163,7 +163,8 @@ def select_by_coverage(
     order = [s.item for s in steps]
     # Concept-pixel gains along the order (equal to the steps' gains when spread == 0).
     covered = np.zeros(n_el, dtype=bool)
-    gains, totals = [], []
+    gains: list[int] = []
+    totals: list[int] = []
     for i in order:
         gains.append(int(np.count_nonzero(~covered[items[i]])))
         covered[items[i]] = True
