@@ -1,1 +1,15 @@
-"""bench."""
+"""Benchmark: train a reconstruction on selected frames and score held-out views.
+
+Modules: :mod:`.base` (the backend Protocol), :mod:`.backends` (``splat-cpu``, ``gsplat``),
+:mod:`.raster` / :mod:`.raster_ref` (the CPU tile rasterizer and its PyTorch reference),
+:mod:`.splat` and :mod:`.trainer` (3D Gaussian Splatting), :mod:`.metrics` and
+:mod:`.lpips` (PSNR, SSIM, offline LPIPS), :mod:`.scenes`, :mod:`.config`,
+:mod:`.harness` and :mod:`.summarize` (the ``conmax3d bench`` command).
+Importing this package loads no torch; the backends are built through
+``conmax3d.registry.BACKENDS``.
+"""
+
+from conmax3d.bench.base import Backend, ReconScene, Reconstruction, TrainContext
+from conmax3d.bench.config import BenchConfig
+
+__all__ = ["Backend", "BenchConfig", "ReconScene", "Reconstruction", "TrainContext"]
