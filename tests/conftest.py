@@ -43,10 +43,11 @@ def tree_digest():
 
 
 def _tree_digest(path: Path) -> str:
+    """Hash of the relative paths, bytes, modes and mtimes of a file or of a folder's files."""
+    files = [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
     h = hashlib.sha256()
-    for p in sorted(path.rglob("*")):
-        h.update(str(p.relative_to(path)).encode())
-        if p.is_file():
-            h.update(p.read_bytes())
-            h.update(str(p.stat().st_mode).encode())
+    for p in files:
+        h.update(p.name.encode() if p == path else p.relative_to(path).as_posix().encode())
+        st = p.stat()
+        h.update(p.read_bytes() + f"{st.st_mode}:{st.st_mtime_ns}".encode())
     return h.hexdigest()

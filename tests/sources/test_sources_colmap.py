@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import hashlib
 import logging
-from pathlib import Path
 
 import numpy as np
 
@@ -12,21 +10,11 @@ from conmax3d.sources import open_source
 from conmax3d.sources.colmap import open_colmap
 
 
-def _digest(path: Path) -> str:
-    """Hash of the relative paths, bytes and mtimes of a file or of every file in a folder."""
-    files = [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
-    h = hashlib.sha256()
-    for p in files:
-        h.update(p.name.encode() if p == path else p.relative_to(path).as_posix().encode())
-        h.update(p.read_bytes() + str(p.stat().st_mtime_ns).encode())
-    return h.hexdigest()
-
-
-def test_beer(shared_data):
+def test_beer(tree_digest, shared_data):
     import pycolmap
 
     scene = shared_data / "handheld_yhuoyuh" / "beer"
-    before = _digest(scene)
+    before = tree_digest(scene)
     fs = open_source(scene)
     assert fs.kind == "colmap" and len(fs) == 71
     assert fs.size == (284, 504)  # images_2 is 360x640; the cameras are 720x1280
@@ -57,7 +45,7 @@ def test_beer(shared_data):
     assert inside / total > 0.95
     img = fs.load(0)
     assert img.shape == (504, 284, 3)
-    assert _digest(scene) == before
+    assert tree_digest(scene) == before
 
 
 def _project_copy(tmp_path, beer, names, extra=False, with_images_bin=True):

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import hashlib
 import logging
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,16 +11,6 @@ from PIL import Image
 from conmax3d.errors import InputError, UsageError
 from conmax3d.sources import open_source
 from conmax3d.sources.images import open_image_folder
-
-
-def _digest(path: Path) -> str:
-    """Hash of the relative paths, bytes and mtimes of a file or of every file in a folder."""
-    files = [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
-    h = hashlib.sha256()
-    for p in files:
-        h.update(p.name.encode() if p == path else p.relative_to(path).as_posix().encode())
-        h.update(p.read_bytes() + str(p.stat().st_mtime_ns).encode())
-    return h.hexdigest()
 
 
 def _save(path, w=64, h=48, seed=0, **kw):
@@ -122,12 +110,12 @@ def test_exif_rotated_photos_in_a_folder(tmp_path):
     assert fs.load(0).shape == (60, 40, 3)
 
 
-def test_input_folder_is_untouched(tmp_path):
+def test_input_folder_is_untouched(tree_digest, tmp_path):
     for i in range(3):
         _save(tmp_path / f"{i}.png", seed=i)
-    before = _digest(tmp_path)
+    before = tree_digest(tmp_path)
     fs = open_source(tmp_path, long_side=32)
     for i in range(len(fs)):
         fs.load(i)
         fs.content_hash(i)
-    assert _digest(tmp_path) == before
+    assert tree_digest(tmp_path) == before

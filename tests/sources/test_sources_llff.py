@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -12,16 +9,6 @@ from conmax3d.errors import InputError
 from conmax3d.sources import open_source
 from conmax3d.sources.llff import llff_to_opencv, open_llff
 from conmax3d.sources.scene import read_points3d
-
-
-def _digest(path: Path) -> str:
-    """Hash of the relative paths, bytes and mtimes of a file or of every file in a folder."""
-    files = [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
-    h = hashlib.sha256()
-    for p in files:
-        h.update(p.name.encode() if p == path else p.relative_to(path).as_posix().encode())
-        h.update(p.read_bytes() + str(p.stat().st_mtime_ns).encode())
-    return h.hexdigest()
 
 
 def _depths_and_pixels(frames, pts):
@@ -41,9 +28,9 @@ def test_axis_conversion_exact():
     assert np.isclose(np.linalg.det(c2w[:3, :3]), 1.0)
 
 
-def test_fern(shared_data):
+def test_fern(tree_digest, shared_data):
     scene = shared_data / "nerf_llff_data" / "fern"
-    before = _digest(scene)
+    before = tree_digest(scene)
     fs = open_source(scene)
     assert fs.kind == "llff" and len(fs) == 20 and fs.size == (504, 378)
     assert fs.names[0] == "image000.png" and fs.names[-1] == "image019.png"
@@ -76,7 +63,7 @@ def test_fern(shared_data):
     assert np.mean(inside & (depth > 0)) > 0.6
     # Points lie between near and far (LLFF computes the bounds from them).
     assert np.median(depth) > cams.near_far[:, 0].min()
-    assert _digest(scene) == before
+    assert tree_digest(scene) == before
 
 
 def test_horns_and_dtu(shared_data):

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import hashlib
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,16 +11,6 @@ from PIL import Image
 from conmax3d.errors import InputError
 from conmax3d.sources import open_source
 from conmax3d.sources.nerfstudio import GL_TO_CV, open_nerfstudio
-
-
-def _digest(path: Path) -> str:
-    """Hash of the relative paths, bytes and mtimes of a file or of every file in a folder."""
-    files = [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
-    h = hashlib.sha256()
-    for p in files:
-        h.update(p.name.encode() if p == path else p.relative_to(path).as_posix().encode())
-        h.update(p.read_bytes() + str(p.stat().st_mtime_ns).encode())
-    return h.hexdigest()
 
 
 def _closest_point_to_axes(c2w):
@@ -36,9 +24,9 @@ def _closest_point_to_axes(c2w):
     return np.linalg.solve(A, b)
 
 
-def test_fox_picks_the_json_whose_files_exist(shared_data):
+def test_fox_picks_the_json_whose_files_exist(tree_digest, shared_data):
     scene = shared_data / "instant_ngp" / "fox"
-    before = _digest(scene)
+    before = tree_digest(scene)
     fs = open_source(scene)
     assert fs.kind == "nerfstudio" and len(fs) == 67
     assert fs.meta["transforms"] == scene / "transforms_images_2.json"
@@ -56,7 +44,7 @@ def test_fox_picks_the_json_whose_files_exist(shared_data):
     assert np.allclose(c2w[0], np.asarray(raw["transform_matrix"]) @ GL_TO_CV)
     with pytest.raises(InputError, match="none of its 67 images can be read"):
         open_nerfstudio(scene, transforms="transforms.json")
-    assert _digest(scene) == before
+    assert tree_digest(scene) == before
 
 
 def test_json_variants(tmp_path):

@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
-from pathlib import Path
-
 import numpy as np
 import pytest
 from PIL import Image
@@ -12,16 +9,6 @@ from PIL import Image
 from conmax3d.errors import InputError, UsageError
 from conmax3d.registry import SOURCES
 from conmax3d.sources import detect_kind, open_source
-
-
-def _digest(path: Path) -> str:
-    """Hash of the relative paths, bytes and mtimes of a file or of every file in a folder."""
-    files = [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
-    h = hashlib.sha256()
-    for p in files:
-        h.update(p.name.encode() if p == path else p.relative_to(path).as_posix().encode())
-        h.update(p.read_bytes() + str(p.stat().st_mtime_ns).encode())
-    return h.hexdigest()
 
 
 def test_registry_has_every_source():
@@ -77,8 +64,8 @@ def test_every_and_max_frames_thin_posed_sets(shared_data):
     assert np.allclose(capped.cameras.near_far, full.cameras.near_far[idx])
 
 
-def test_synthetic_through_open_source(synthetic_scene):
-    before = _digest(synthetic_scene)
+def test_synthetic_through_open_source(tree_digest, synthetic_scene):
+    before = tree_digest(synthetic_scene)
     fs = open_source(synthetic_scene, max_frames=4)
     assert fs.kind == "synthetic" and len(fs) == 4
-    assert _digest(synthetic_scene) == before
+    assert tree_digest(synthetic_scene) == before

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
 import logging
 from pathlib import Path
 
@@ -12,16 +11,6 @@ import pytest
 from conmax3d.errors import InputError, UsageError
 from conmax3d.sources import open_source
 from conmax3d.sources.video import open_video
-
-
-def _digest(path: Path) -> str:
-    """Hash of the relative paths, bytes and mtimes of a file or of every file in a folder."""
-    files = [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
-    h = hashlib.sha256()
-    for p in files:
-        h.update(p.name.encode() if p == path else p.relative_to(path).as_posix().encode())
-        h.update(p.read_bytes() + str(p.stat().st_mtime_ns).encode())
-    return h.hexdigest()
 
 
 def write_video(
@@ -122,9 +111,9 @@ def test_rotation_metadata_makes_frames_upright(tmp_path):
     assert abs(float(img[36:].mean()) - 36) < 5
 
 
-def test_extracted_frames_are_reused(small_video, tmp_path):
+def test_extracted_frames_are_reused(tree_digest, small_video, tmp_path):
     cache = tmp_path / "cache"
-    before = _digest(small_video)
+    before = tree_digest(small_video)
     a = open_video(small_video, every=4, cache_dir=cache)
     stamp = [r.path.stat().st_mtime_ns for r in a.records]
     b = open_video(small_video, every=4, cache_dir=cache)
@@ -137,7 +126,7 @@ def test_extracted_frames_are_reused(small_video, tmp_path):
     (a.records[0].path.parent / "done.json").unlink()
     d = open_video(small_video, every=4, cache_dir=cache)
     assert d.names == a.names
-    assert _digest(small_video) == before
+    assert tree_digest(small_video) == before
     assert not list(cache.glob("video/.*"))  # no temporary folders left behind
 
 
@@ -171,9 +160,9 @@ def test_video_detected_without_a_known_suffix(tmp_path):
     assert fs.kind == "video" and len(fs) == 5
 
 
-def test_beer_video_max_frames(shared_data, tmp_path):
+def test_beer_video_max_frames(tree_digest, shared_data, tmp_path):
     video = shared_data / "handheld_yhuoyuh" / "beer" / "Beer.mp4"
-    before = _digest(video)
+    before = tree_digest(video)
     fs = open_source(video, max_frames=5, cache_dir=tmp_path / "cache")
     assert len(fs) == 5
     nums = [r.frame_number for r in fs.records]
@@ -184,4 +173,4 @@ def test_beer_video_max_frames(shared_data, tmp_path):
     assert fs.meta["fps"] == pytest.approx(30.0)
     img = fs.load(2)
     assert img.shape == (504, 284, 3) and img.std() > 10
-    assert _digest(video) == before
+    assert tree_digest(video) == before
