@@ -40,8 +40,14 @@ class _Bars:
 
         bar = self.bars.get(stage)
         if bar is None:
-            bar = self.bars[stage] = tqdm(total=total, desc=f"{stage:>8}", unit="frame",
-                                          leave=True, dynamic_ncols=True, file=sys.stderr)
+            bar = self.bars[stage] = tqdm(
+                total=total,
+                desc=f"{stage:>8}",
+                unit="frame",
+                leave=True,
+                dynamic_ncols=True,
+                file=sys.stderr,
+            )
         bar.update(done - bar.n)
         if done >= total:
             bar.close()
@@ -53,30 +59,52 @@ def _int_or_none(v: str) -> int | None:
 
 
 def _add_select(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("select", help="select k frames of a video, image folder or scene",
-                       description="Select the k best frames for 3D reconstruction.")
-    p.add_argument("input", nargs="?", help="video file, image folder, LLFF/COLMAP/nerfstudio "
-                   "folder (omit with --demo)")
+    p = sub.add_parser(
+        "select",
+        help="select k frames of a video, image folder or scene",
+        description="Select the k best frames for 3D reconstruction.",
+    )
+    p.add_argument(
+        "input",
+        nargs="?",
+        help="video file, image folder, LLFF/COLMAP/nerfstudio folder (omit with --demo)",
+    )
     p.add_argument("-k", type=int, default=10, help="number of frames to select (default 10)")
     p.add_argument("--out", "-o", required=True, help="output folder (must be new or empty)")
-    p.add_argument("--demo", action="store_true",
-                   help="use a generated synthetic scene (works offline on a fresh machine)")
-    p.add_argument("--method", default="conmax3d", help="selector (default conmax3d); "
-                   "see `conmax3d list`")
+    p.add_argument(
+        "--demo",
+        action="store_true",
+        help="use a generated synthetic scene (works offline on a fresh machine)",
+    )
+    p.add_argument(
+        "--method", default="conmax3d", help="selector (default conmax3d); see `conmax3d list`"
+    )
     p.add_argument("--seed", type=int, default=0)
     g = p.add_argument_group("ConMax3D")
     g.add_argument("--segmenter", default=None, help="felzenszwalb (default), slic or sam")
     g.add_argument("--sam-checkpoint", default=None, help="SAM checkpoint path (--segmenter sam)")
     g.add_argument("--sam-model", default=None, choices=["vit_b", "vit_l", "vit_h"])
     g.add_argument("--embedder", default=None, help="efficientnet (default) or color")
-    g.add_argument("--embed-mode", default=None, choices=["crop", "pool"],
-                   help="efficientnet: one forward per segment crop, or per frame then pooled")
-    g.add_argument("--min-cluster-size", type=int, default=None,
-                   help="HDBSCAN min cluster size (default max(2, N // 4))")
+    g.add_argument(
+        "--embed-mode",
+        default=None,
+        choices=["crop", "pool"],
+        help="efficientnet: one forward per segment crop, or per frame then pooled",
+    )
+    g.add_argument(
+        "--min-cluster-size",
+        type=int,
+        default=None,
+        help="HDBSCAN min cluster size (default max(2, N // 4))",
+    )
     g.add_argument("--min-samples", type=int, default=None)
     g.add_argument("--dims", type=int, default=None, help="PCA dimensions before HDBSCAN")
-    g.add_argument("--bitmap-scale", type=int, default=None,
-                   help="coverage bitmaps are the frame downscaled by this (default 4)")
+    g.add_argument(
+        "--bitmap-scale",
+        type=int,
+        default=None,
+        help="coverage bitmaps are the frame downscaled by this (default 4)",
+    )
     s = p.add_argument_group("input")
     s.add_argument("--long-side", type=int, default=504, help="working resolution (default 504)")
     s.add_argument("--downscale", type=int, default=None, help="LLFF: use images_N")
@@ -86,8 +114,12 @@ def _add_select(sub: argparse._SubParsersAction) -> None:
     o = p.add_argument_group("output")
     o.add_argument("--link", action="store_true", help="symlink the images instead of copying")
     o.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
-    o.add_argument("--report", action=argparse.BooleanOptionalAction, default=True,
-                   help="write report.html (default on)")
+    o.add_argument(
+        "--report",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="write report.html (default on)",
+    )
     o.add_argument("--cache", default=None, help="cache folder (default ~/.cache/conmax3d)")
     o.add_argument("--no-cache", action="store_true", help="disable the cache")
 
@@ -117,13 +149,16 @@ def _selector_params(a: argparse.Namespace) -> dict[str, Any]:
 
 def _summary(sel: Any, out: Path) -> str:
     st, tm = sel.result.stats, sel.timings
-    lines = [f"selected {len(sel.indices)} of {len(sel.frames)} frames "
-             f"({sel.result.method}) -> {out}"]
+    lines = [
+        f"selected {len(sel.indices)} of {len(sel.frames)} frames ({sel.result.method}) -> {out}"
+    ]
     if "coverage" in st:
         lines.append(f"  coverage reached: {100 * st['coverage']:.1f}% of what all frames cover")
     if "n_concepts" in st:
-        lines.append(f"  concepts: {st['n_concepts']}, outlier segments: "
-                     f"{100 * st['outlier_fraction']:.0f}% of {st['n_segments']}")
+        lines.append(
+            f"  concepts: {st['n_concepts']}, outlier segments: "
+            f"{100 * st['outlier_fraction']:.0f}% of {st['n_segments']}"
+        )
     lines.append("  time: " + ", ".join(f"{k} {v:.1f}s" for k, v in tm.items()))
     lines.append("  frames: " + " ".join(sel.names))
     return "\n".join(lines)
@@ -145,10 +180,21 @@ def cmd_select(a: argparse.Namespace) -> int:
     if out.is_dir() and any(out.iterdir()) and not a.overwrite:
         raise ConMax3DError(f"output folder {out} exists and is not empty (use --overwrite)")
     bars = _Bars(enabled=not a.quiet)
-    sel = select(source, a.k, method=a.method, params=_selector_params(a), seed=a.seed,
-                 cache_dir=a.cache, use_cache=not a.no_cache, long_side=a.long_side,
-                 downscale=a.downscale, every=a.every, fps=a.fps, max_frames=a.max_frames,
-                 progress=bars)
+    sel = select(
+        source,
+        a.k,
+        method=a.method,
+        params=_selector_params(a),
+        seed=a.seed,
+        cache_dir=a.cache,
+        use_cache=not a.no_cache,
+        long_side=a.long_side,
+        downscale=a.downscale,
+        every=a.every,
+        fps=a.fps,
+        max_frames=a.max_frames,
+        progress=bars,
+    )
     sel.save(out, link=a.link, overwrite=a.overwrite)
     if a.report:
         t0 = time.perf_counter()
@@ -235,14 +281,21 @@ def build_parser() -> argparse.ArgumentParser:
     _add_select(sub)
     r = sub.add_parser("report", help="write report.html for an existing selection folder")
     r.add_argument("run_dir")
-    r.add_argument("--explain", action="append", metavar="FRAME",
-                   help="also explain this frame (name or index); repeatable")
+    r.add_argument(
+        "--explain",
+        action="append",
+        metavar="FRAME",
+        help="also explain this frame (name or index); repeatable",
+    )
     b = sub.add_parser("bench", help="run a reconstruction benchmark, or `bench summarize DIR`")
     b.add_argument("config", help="config file (TOML/YAML), or `summarize`")
     b.add_argument("results", nargs="?", help="results folder (default bench_results)")
     b.add_argument("--overwrite", action="store_true", help="rerun finished runs")
-    b.add_argument("--data-dir", default=None,
-                   help="folder relative scene paths resolve against (default $CONMAX3D_DATA)")
+    b.add_argument(
+        "--data-dir",
+        default=None,
+        help="folder relative scene paths resolve against (default $CONMAX3D_DATA)",
+    )
     sub.add_parser("list", help="list the registered components")
     return parser
 
@@ -258,8 +311,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as exc:
         return int(exc.code or 0)
     _setup_logging(a.debug)
-    handlers = {"select": cmd_select, "report": cmd_report, "list": cmd_list,
-                "bench": cmd_bench}
+    handlers = {"select": cmd_select, "report": cmd_report, "list": cmd_list, "bench": cmd_bench}
     try:
         return handlers[a.command](a)
     except UsageError as exc:
@@ -278,8 +330,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except Exception as exc:  # a bug, or an environment problem: still one line by default
         if a.debug:
             raise
-        print(f"conmax3d: error: {type(exc).__name__}: {exc} (rerun with --debug for the "
-              "traceback)", file=sys.stderr)
+        print(
+            f"conmax3d: error: {type(exc).__name__}: {exc} (rerun with --debug for the traceback)",
+            file=sys.stderr,
+        )
         return 1
 
 

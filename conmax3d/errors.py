@@ -40,7 +40,11 @@ def check_int(name: str, value: Any, *, low: int | None = None, high: int | None
 
 
 def check_float(
-    name: str, value: Any, *, low: float | None = None, high: float | None = None,
+    name: str,
+    value: Any,
+    *,
+    low: float | None = None,
+    high: float | None = None,
     low_open: bool = False,
 ) -> float:
     """Validate a real parameter (``low_open`` excludes the lower bound)."""

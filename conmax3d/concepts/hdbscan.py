@@ -49,8 +49,9 @@ def default_min_cluster_size(n_frames: int) -> int:
     return max(2, n_frames // 4)
 
 
-def reduce_embeddings(x: np.ndarray, *, method: str = "pca", dims: int = 16,
-                      seed: int = 0) -> np.ndarray:
+def reduce_embeddings(
+    x: np.ndarray, *, method: str = "pca", dims: int = 16, seed: int = 0
+) -> np.ndarray:
     """Reduce ``(S, D)`` embeddings before density clustering.
 
     ``pca`` keeps ``min(dims, S - 1, D)`` principal components (whitening off, so that
@@ -100,8 +101,11 @@ def cluster_concepts(
     if x.ndim != 2:
         raise ValueError("embeddings must be a 2-D array")
     n_frames = check_int("n_frames", n_frames, low=1)
-    mcs = default_min_cluster_size(n_frames) if min_cluster_size is None else check_int(
-        "min_cluster_size", min_cluster_size, low=2)
+    mcs = (
+        default_min_cluster_size(n_frames)
+        if min_cluster_size is None
+        else check_int("min_cluster_size", min_cluster_size, low=2)
+    )
     if min_samples is not None:
         min_samples = check_int("min_samples", min_samples, low=1)
     s = x.shape[0]
@@ -117,8 +121,12 @@ def cluster_concepts(
         labels = np.zeros(s, dtype=np.int32)
         fallback = "single concept"
     if fallback:
-        log.warning("HDBSCAN found no concept with min_cluster_size=%d on %d segments; "
-                    "fallback: %s", mcs, s, fallback)
+        log.warning(
+            "HDBSCAN found no concept with min_cluster_size=%d on %d segments; fallback: %s",
+            mcs,
+            s,
+            fallback,
+        )
     return Concepts(labels.astype(np.int32), reduced, mcs, fallback)
 
 

@@ -101,8 +101,14 @@ class _LazyFrame:
 
 
 def _frame_segments(
-    frames: FrameSet, i: int, segmenter: Segmenter, embedder: Embedder, hw: tuple[int, int],
-    seg_key: dict[str, Any], emb_key: dict[str, Any], cache: Cache | None,
+    frames: FrameSet,
+    i: int,
+    segmenter: Segmenter,
+    embedder: Embedder,
+    hw: tuple[int, int],
+    seg_key: dict[str, Any],
+    emb_key: dict[str, Any],
+    cache: Cache | None,
     t: dict[str, float],
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Masks ``(n, H, W)``, thumbnail and embeddings of frame ``i``, through the cache."""
@@ -114,9 +120,11 @@ def _frame_segments(
         t0 = time.perf_counter()
         masks = segmenter.segment(img)
         t["segment"] += time.perf_counter() - t0
-        return {"packed": np.packbits(masks.reshape(masks.shape[0], -1), axis=1),
-                "shape": np.array(masks.shape, dtype=np.int64),
-                "thumb": downsample_image(img, hw)}
+        return {
+            "packed": np.packbits(masks.reshape(masks.shape[0], -1), axis=1),
+            "shape": np.array(masks.shape, dtype=np.int64),
+            "thumb": downsample_image(img, hw),
+        }
 
     seg = cached(cache, "masks", {**seg_key, "frame": h}, run_segment)
     shape = tuple(int(v) for v in seg["shape"])
@@ -151,19 +159,24 @@ def compute_segments(
     new ``k``, ``min_cluster_size`` or bitmap scale recomputes neither.
     """
     hw = bitmap_size(frames.size, bitmap_scale)
-    seg_key: dict[str, Any] = {"v": CACHE_VERSION, "size": list(frames.size),
-                               "segmenter": segmenter.params()}
+    seg_key: dict[str, Any] = {
+        "v": CACHE_VERSION,
+        "size": list(frames.size),
+        "segmenter": segmenter.params(),
+    }
     emb_key = {**seg_key, "embedder": embedder.params()}
     t = {"decode": 0.0, "segment": 0.0, "embed": 0.0}
-    parts: dict[str, list[np.ndarray]] = {k: [] for k in ("frame", "area", "bbox", "bitmaps",
-                                                           "embeddings")}
+    parts: dict[str, list[np.ndarray]] = {
+        k: [] for k in ("frame", "area", "bbox", "bitmaps", "embeddings")
+    }
     thumbs = np.zeros((len(frames), *hw, 3), dtype=np.uint8)
     n = len(frames)
     for stage in ("decode", "segment", "embed"):
         progress(stage, 0, n)
     for i in range(n):
-        masks, thumbs[i], emb = _frame_segments(frames, i, segmenter, embedder, hw,
-                                                seg_key, emb_key, cache, t)
+        masks, thumbs[i], emb = _frame_segments(
+            frames, i, segmenter, embedder, hw, seg_key, emb_key, cache, t
+        )
         if masks.shape[0]:
             parts["frame"].append(np.full(masks.shape[0], i, dtype=np.int32))
             parts["area"].append(masks.reshape(masks.shape[0], -1).sum(1).astype(np.int32))

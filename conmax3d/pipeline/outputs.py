@@ -49,8 +49,12 @@ def selection_document(sel: Selection) -> dict[str, Any]:
     hashes = [frames.content_hash(i) for i in range(len(frames))]
     records = []
     for i, r in enumerate(frames.records):
-        rec: dict[str, Any] = {"index": i, "name": r.name, "source": str(r.source_path),
-                               "sha256": hashes[i]}
+        rec: dict[str, Any] = {
+            "index": i,
+            "name": r.name,
+            "source": str(r.source_path),
+            "sha256": hashes[i],
+        }
         if r.frame_number is not None:
             rec["frame_number"] = r.frame_number
             rec["timestamp"] = r.timestamp
@@ -58,37 +62,49 @@ def selection_document(sel: Selection) -> dict[str, Any]:
     picks = []
     for rank, p in enumerate(sel.result.picks):
         r = frames.records[p.index]
-        picks.append({"rank": rank, "index": p.index, "name": r.name,
-                      "source": str(r.source_path), "frame_number": r.frame_number,
-                      "timestamp": r.timestamp, "gain": p.gain, "coverage": p.coverage,
-                      "new_concepts": list(p.new_concepts), "filled": p.filled,
-                      "score": p.score})
+        picks.append(
+            {
+                "rank": rank,
+                "index": p.index,
+                "name": r.name,
+                "source": str(r.source_path),
+                "frame_number": r.frame_number,
+                "timestamp": r.timestamp,
+                "gain": p.gain,
+                "coverage": p.coverage,
+                "new_concepts": list(p.new_concepts),
+                "filled": p.filled,
+                "score": p.score,
+            }
+        )
     method = sel.result.method
-    return _jsonable({
-        "schema_version": SCHEMA_VERSION,
-        "conmax3d_version": __version__,
-        "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-        "method": method,
-        "k_requested": sel.k_requested,
-        "k": len(picks),
-        "params": sel.result.params,
-        "input": {
-            "path": str(Path(frames.root).resolve()),
-            "kind": frames.kind,
-            "n_frames": len(frames),
-            "size": list(frames.size),
-            "fingerprint": hashlib.sha256("".join(hashes).encode()).hexdigest(),
-            "frames": records,
-            "skipped": list(frames.meta.get("skipped", [])),
-        },
-        "pool": sel.pool,
-        "picks": picks,
-        "stats": sel.result.stats,
-        "timings": sel.timings,
-        "curve": sel.result.curve,
-        "artifacts": {method: f"artifacts/{method}.npz"} if sel.result.artifacts else {},
-        "warnings": sel.warnings,
-    })
+    return _jsonable(
+        {
+            "schema_version": SCHEMA_VERSION,
+            "conmax3d_version": __version__,
+            "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+            "method": method,
+            "k_requested": sel.k_requested,
+            "k": len(picks),
+            "params": sel.result.params,
+            "input": {
+                "path": str(Path(frames.root).resolve()),
+                "kind": frames.kind,
+                "n_frames": len(frames),
+                "size": list(frames.size),
+                "fingerprint": hashlib.sha256("".join(hashes).encode()).hexdigest(),
+                "frames": records,
+                "skipped": list(frames.meta.get("skipped", [])),
+            },
+            "pool": sel.pool,
+            "picks": picks,
+            "stats": sel.result.stats,
+            "timings": sel.timings,
+            "curve": sel.result.curve,
+            "artifacts": {method: f"artifacts/{method}.npz"} if sel.result.artifacts else {},
+            "warnings": sel.warnings,
+        }
+    )
 
 
 def _check_destination(out: Path, sel: Selection, overwrite: bool) -> None:
@@ -96,8 +112,10 @@ def _check_destination(out: Path, sel: Selection, overwrite: bool) -> None:
     root_dir = root if root.is_dir() else root.parent
     dest = out.resolve()
     if dest == root_dir or root_dir in dest.parents:
-        raise InputError(f"output folder {out} lies inside the input {root_dir}: "
-                         "choose another --out (the input is never written to)")
+        raise InputError(
+            f"output folder {out} lies inside the input {root_dir}: "
+            "choose another --out (the input is never written to)"
+        )
     if out.exists() and not out.is_dir():
         raise InputError(f"output {out} exists and is not a folder")
     if out.is_dir() and any(out.iterdir()) and not overwrite:
@@ -131,15 +149,17 @@ def _write_extras(sel: Selection, tmp: Path) -> None:
     if "transforms" in meta:
         path = Path(meta["transforms"])
         doc = json.loads(path.read_text())
-        by_file = {(path.parent / f["file_path"]).resolve(): f["file_path"]
-                   for f in doc.get("frames", [])}
+        by_file = {
+            (path.parent / f["file_path"]).resolve(): f["file_path"] for f in doc.get("frames", [])
+        }
         names = [by_file.get(sel.frames.records[i].source_path.resolve()) for i in idx]
         doc["train_filenames"] = [n for n in names if n is not None]
         (tmp / "transforms.json").write_text(json.dumps(doc, indent=2))
 
 
-def write_selection(sel: Selection, out: Path, *, link: bool = False,
-                    overwrite: bool = False) -> Path:
+def write_selection(
+    sel: Selection, out: Path, *, link: bool = False, overwrite: bool = False
+) -> Path:
     """Write the selection into ``out`` atomically and return ``out``.
 
     Raises:
@@ -162,8 +182,9 @@ def write_selection(sel: Selection, out: Path, *, link: bool = False,
         _write_extras(sel, tmp)
         if sel.result.artifacts:
             (tmp / "artifacts").mkdir()
-            np.savez_compressed(tmp / "artifacts" / f"{sel.result.method}.npz",
-                                **sel.result.artifacts)  # type: ignore[arg-type]
+            arrays = sel.result.artifacts
+            path = tmp / "artifacts" / f"{sel.result.method}.npz"
+            np.savez_compressed(path, **arrays)  # type: ignore[arg-type]
         (tmp / "selection.json").write_text(json.dumps(sel.to_dict(), indent=2) + "\n")
         if out.exists():
             trash = out.resolve().parent / f".{out.name}.old-{os.getpid()}"

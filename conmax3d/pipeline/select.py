@@ -61,8 +61,9 @@ class Selection:
 
         return selection_document(self)
 
-    def save(self, out: str | os.PathLike[str], *, link: bool = False,
-             overwrite: bool = False) -> Path:
+    def save(
+        self, out: str | os.PathLike[str], *, link: bool = False, overwrite: bool = False
+    ) -> Path:
         """Write selection.json, images/, image_list.txt and format extras into ``out``."""
         from conmax3d.pipeline.outputs import write_selection
 
@@ -123,30 +124,53 @@ def select(
     if isinstance(source, FrameSet):
         frames = source
     else:
-        if every is None and fps is None and max_frames is None and Path(source).is_file() \
-                and detect_kind(Path(source)) == "video":
+        if (
+            every is None
+            and fps is None
+            and max_frames is None
+            and Path(source).is_file()
+            and detect_kind(Path(source)) == "video"
+        ):
             max_frames = DEFAULT_VIDEO_FRAMES
-            log.info("video: sampling at most %d frames evenly (use --every, --fps or "
-                     "--max-frames to choose)", max_frames)
-        frames = open_source(source, long_side=long_side, downscale=downscale, every=every,
-                             fps=fps, max_frames=max_frames, cache_dir=cache_root,
-                             progress=progress)
+            log.info(
+                "video: sampling at most %d frames evenly (use --every, --fps or "
+                "--max-frames to choose)",
+                max_frames,
+            )
+        frames = open_source(
+            source,
+            long_side=long_side,
+            downscale=downscale,
+            every=every,
+            fps=fps,
+            max_frames=max_frames,
+            cache_dir=cache_root,
+            progress=progress,
+        )
     t_open = time.perf_counter() - t_start
     skipped = frames.meta.get("skipped") or []
-    warnings = [f"skipped frames that are missing or unreadable: {', '.join(skipped)}"] \
-        if skipped else []
+    warnings = (
+        [f"skipped frames that are missing or unreadable: {', '.join(skipped)}"] if skipped else []
+    )
     n_pool = len(pool) if pool is not None else len(frames)
     if n_pool == 0:
         raise InputError(f"{frames.root}: no usable frames")
     if frames.meta.get("skipped") and k > n_pool:
-        raise InputError(f"{frames.root}: only {n_pool} usable frames remain after skipping "
-                         f"{len(frames.meta['skipped'])} unreadable ones, fewer than k={k}")
+        raise InputError(
+            f"{frames.root}: only {n_pool} usable frames remain after skipping "
+            f"{len(frames.meta['skipped'])} unreadable ones, fewer than k={k}"
+        )
     if k > n_pool:
         msg = f"k={k} exceeds the {n_pool} frames available: selecting all of them"
         log.warning(msg)
         warnings.append(msg)
-    ctx = SelectContext(seed=seed, pool=pool, cache=Cache(cache_root) if use_cache else None,
-                        progress=progress, workdir=cache_root / "work")
+    ctx = SelectContext(
+        seed=seed,
+        pool=pool,
+        cache=Cache(cache_root) if use_cache else None,
+        progress=progress,
+        workdir=cache_root / "work",
+    )
     result = selector.select(frames, min(k, n_pool), ctx)
     result.params = {**result.params, "seed": seed}
     for w in result.warnings:
@@ -155,5 +179,12 @@ def select(
     if ctx.cache is not None:
         result.stats.setdefault("cache_hits", ctx.cache.hits)
         result.stats.setdefault("cache_misses", ctx.cache.misses)
-    return Selection(frames=frames, result=result, k_requested=k, seed=seed, pool=pool,
-                     timings=timings, warnings=warnings + result.warnings)
+    return Selection(
+        frames=frames,
+        result=result,
+        k_requested=k,
+        seed=seed,
+        pool=pool,
+        timings=timings,
+        warnings=warnings + result.warnings,
+    )

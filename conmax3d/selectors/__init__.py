@@ -4,8 +4,15 @@ from conmax3d.selectors import conmax3d  # noqa: F401  (registers "conmax3d")
 from conmax3d.selectors.base import Pick, SelectContext, SelectionResult, Selector
 from conmax3d.selectors.greedy import GreedyStep, greedy_lazy, greedy_naive
 
-__all__ = ["GreedyStep", "Pick", "SelectContext", "SelectionResult", "Selector",
-           "greedy_lazy", "greedy_naive"]
+__all__ = [
+    "GreedyStep",
+    "Pick",
+    "SelectContext",
+    "SelectionResult",
+    "Selector",
+    "greedy_lazy",
+    "greedy_naive",
+]
 
 # The baselines (each module registers its selector; heavy imports stay inside functions).
 from conmax3d.selectors import (  # noqa: F401

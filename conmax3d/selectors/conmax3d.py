@@ -86,18 +86,35 @@ class ConMax3D:
         k = check_int("k", k, low=1)
         segmenter = SEGMENTERS.create(self.segmenter, **self.segmenter_params)
         embedder = EMBEDDERS.create(self.embedder, **self.embedder_params)
-        table = compute_segments(frames, segmenter, embedder, bitmap_scale=self.bitmap_scale,
-                                 cache=ctx.cache, progress=ctx.progress)
+        table = compute_segments(
+            frames,
+            segmenter,
+            embedder,
+            bitmap_scale=self.bitmap_scale,
+            cache=ctx.cache,
+            progress=ctx.progress,
+        )
         timings = dict(table.timings)
         t0 = time.perf_counter()
         concepts = cluster_concepts(
-            table.embeddings, n_frames=len(frames), min_cluster_size=self.min_cluster_size,
-            min_samples=self.min_samples, reduce=self.reduce, dims=self.dims, seed=ctx.seed)
+            table.embeddings,
+            n_frames=len(frames),
+            min_cluster_size=self.min_cluster_size,
+            min_samples=self.min_samples,
+            reduce=self.reduce,
+            dims=self.dims,
+            seed=ctx.seed,
+        )
         timings["concepts"] = time.perf_counter() - t0
         t0 = time.perf_counter()
-        result, order = select_by_coverage(table, concepts.labels, frames_n=len(frames), k=k,
-                                           pool=ctx.pool_indices(len(frames)),
-                                           spread=self.spread)
+        result, order = select_by_coverage(
+            table,
+            concepts.labels,
+            frames_n=len(frames),
+            k=k,
+            pool=ctx.pool_indices(len(frames)),
+            spread=self.spread,
+        )
         timings["select"] = time.perf_counter() - t0
         result.method = self.name
         result.params = self.params()
@@ -127,7 +144,12 @@ def frame_features(table: SegmentTable, n_frames: int) -> np.ndarray:
 
 
 def select_by_coverage(
-    table: SegmentTable, labels: np.ndarray, *, frames_n: int, k: int, pool: list[int],
+    table: SegmentTable,
+    labels: np.ndarray,
+    *,
+    frames_n: int,
+    k: int,
+    pool: list[int],
     spread: float = 0.0,
 ) -> tuple[SelectionResult, list[int]]:
     """Greedy concept-pixel coverage over ``pool``, then the fill rule if needed.
@@ -153,11 +175,11 @@ def select_by_coverage(
         from conmax3d.selectors.spread import appearance_descriptors, representation_elements
 
         rep, n_rep = representation_elements(appearance_descriptors(table.thumbs))
-        weights = np.concatenate([np.full(n_el, 1.0 / max(pool_total, 1.0)),
-                                  np.full(n_rep, spread / n_rep)])
+        weights = np.concatenate(
+            [np.full(n_el, 1.0 / max(pool_total, 1.0)), np.full(n_rep, spread / n_rep)]
+        )
         combined = [np.concatenate([items[i], n_el + rep[i]]) for i in range(frames_n)]
-        steps = greedy_lazy(combined, n_el + n_rep, len(pool), weights=weights,
-                            candidates=pool)
+        steps = greedy_lazy(combined, n_el + n_rep, len(pool), weights=weights, candidates=pool)
     else:
         steps = greedy_lazy(items, n_el, len(pool), candidates=pool)
     order = [s.item for s in steps]
@@ -172,26 +194,36 @@ def select_by_coverage(
     curve = [t / pool_total for t in totals] if pool_total > 0 else []
     n_pix = int(np.prod(table.bitmaps.shape[1:]))
     news = new_concepts(items, n_pix, order[:k])
-    picks = [Pick(index=i, gain=g, coverage=c, new_concepts=nc,
-                  score=st.gain if spread > 0 else None)
-             for i, g, c, nc, st in zip(order[:k], gains, curve, news, steps, strict=False)]
+    picks = [
+        Pick(index=i, gain=g, coverage=c, new_concepts=nc, score=st.gain if spread > 0 else None)
+        for i, g, c, nc, st in zip(order[:k], gains, curve, news, steps, strict=False)
+    ]
     warnings = []
     if len(picks) < min(k, len(pool)):
-        extra = farthest_fill(frame_features(table, frames_n), order[:k], pool,
-                              min(k, len(pool)) - len(picks))
+        extra = farthest_fill(
+            frame_features(table, frames_n), order[:k], pool, min(k, len(pool)) - len(picks)
+        )
         cov = picks[-1].coverage if picks else 0.0
         picks += [Pick(index=i, gain=0.0, coverage=cov, filled=True) for i in extra]
-        msg = (f"concept coverage was exhausted after {len(order)} frames; "
-               f"{len(extra)} more chosen by farthest-point sampling of frame embeddings")
+        msg = (
+            f"concept coverage was exhausted after {len(order)} frames; "
+            f"{len(extra)} more chosen by farthest-point sampling of frame embeddings"
+        )
         log.info(msg)
         warnings.append(msg)
-    result = SelectionResult(method="conmax3d", picks=picks, curve=curve, warnings=warnings,
-                             stats={"coverage": picks[-1].coverage if picks else 0.0})
+    result = SelectionResult(
+        method="conmax3d",
+        picks=picks,
+        curve=curve,
+        warnings=warnings,
+        stats={"coverage": picks[-1].coverage if picks else 0.0},
+    )
     return result, order
 
 
-def segment_artifacts(table: SegmentTable, labels: np.ndarray, reduced: np.ndarray,
-                      frames: FrameSet) -> dict[str, np.ndarray]:
+def segment_artifacts(
+    table: SegmentTable, labels: np.ndarray, reduced: np.ndarray, frames: FrameSet
+) -> dict[str, np.ndarray]:
     """The arrays the report reads (docs/selection-schema.md, artifacts/conmax3d.npz)."""
     hw = table.bitmaps.shape[1:]
     flat = table.bitmaps.reshape(len(table), -1)

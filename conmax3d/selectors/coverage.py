@@ -39,7 +39,8 @@ def concept_elements(
     per_frame: list[list[np.ndarray]] = [[] for _ in range(n_frames)]
     for j in np.nonzero(seg_label >= 0)[0]:
         per_frame[int(seg_frame[j])].append(
-            int(seg_label[j]) * n_pix + np.flatnonzero(flat[j]).astype(np.int64))
+            int(seg_label[j]) * n_pix + np.flatnonzero(flat[j]).astype(np.int64)
+        )
     items = [np.unique(np.concatenate(p)) if p else np.zeros(0, np.int64) for p in per_frame]
     return items, max(1, n_concepts * n_pix)
 

@@ -121,7 +121,9 @@ def greedy_lazy(
 
 
 def coverage_total(
-    items: Sequence[np.ndarray], n_elements: int, chosen: Sequence[int],
+    items: Sequence[np.ndarray],
+    n_elements: int,
+    chosen: Sequence[int],
     weights: np.ndarray | None = None,
 ) -> float:
     """The objective ``f(S)``: total weight of the union of the chosen items."""
@@ -131,8 +133,9 @@ def coverage_total(
     return float(w[np.unique(np.concatenate(arrs))].sum())
 
 
-def farthest_fill(features: np.ndarray, chosen: Sequence[int], candidates: Sequence[int],
-                  n: int) -> list[int]:
+def farthest_fill(
+    features: np.ndarray, chosen: Sequence[int], candidates: Sequence[int], n: int
+) -> list[int]:
     """Fill rule once the objective is exhausted: farthest-point sampling in feature space.
 
     Repeatedly adds the candidate whose minimum Euclidean distance to the chosen frames is

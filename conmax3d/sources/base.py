@@ -130,8 +130,13 @@ class FrameSet:
         idx = [int(i) for i in indices]
         cams = None if self.cameras is None else self.cameras.subset(idx)
         hashes = {j: self._hashes[i] for j, i in enumerate(idx) if i in self._hashes}
-        return replace(self, records=[self.records[i] for i in idx], cameras=cams,
-                       _hashes=hashes, meta=dict(self.meta))
+        return replace(
+            self,
+            records=[self.records[i] for i in idx],
+            cameras=cams,
+            _hashes=hashes,
+            meta=dict(self.meta),
+        )
 
 
 def file_sha256(path: Path, chunk: int = 1 << 20) -> str:

@@ -29,7 +29,7 @@ def test_finds_separated_clusters():
     assert c.outlier_fraction < 0.1
     # each blob is one concept
     for i in range(4):
-        assert len(set(c.labels[30 * i: 30 * (i + 1)].tolist()) - {-1}) == 1
+        assert len(set(c.labels[30 * i : 30 * (i + 1)].tolist()) - {-1}) == 1
     assert c.fallback is None
 
 

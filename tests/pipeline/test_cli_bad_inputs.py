@@ -36,8 +36,9 @@ def test_not_a_folder_or_video(tmp_path, capsys):
     rc, err = run(capsys, "select", str(f), "-k", "2", "--out", str(tmp_path / "o"))
     assert rc == 1 and "error:" in err and len(err.strip().splitlines()) == 1
     assert f.read_text() == "hello"
-    rc, err = run(capsys, "select", str(tmp_path / "missing"), "-k", "2", "--out",
-                  str(tmp_path / "o"))
+    rc, err = run(
+        capsys, "select", str(tmp_path / "missing"), "-k", "2", "--out", str(tmp_path / "o")
+    )
     assert rc == 1 and "missing" in err
 
 
@@ -52,8 +53,17 @@ def test_bad_k(tmp_path, capsys, k):
 def test_k_larger_than_n_selects_all(tree_digest, tmp_path, capsys):
     write_images(tmp_path / "in", 3)
     before = tree_digest(tmp_path / "in")
-    rc, err = run(capsys, "select", str(tmp_path / "in"), "-k", "7", "--out",
-                  str(tmp_path / "o"), "--no-report", *FAST)
+    rc, err = run(
+        capsys,
+        "select",
+        str(tmp_path / "in"),
+        "-k",
+        "7",
+        "--out",
+        str(tmp_path / "o"),
+        "--no-report",
+        *FAST,
+    )
     assert rc == 0 and "exceeds" in err
     doc = json.loads((tmp_path / "o" / "selection.json").read_text())
     assert doc["k"] == 3 and doc["k_requested"] == 7
@@ -69,8 +79,18 @@ def test_existing_output_is_refused_unless_overwrite(tmp_path, capsys):
     rc, err = run(capsys, "select", str(tmp_path / "in"), "-k", "2", "--out", str(out), *FAST)
     assert rc == 1 and "--overwrite" in err
     assert (out / "keep.txt").read_text() == "precious"
-    rc, _ = run(capsys, "select", str(tmp_path / "in"), "-k", "2", "--out", str(out),
-                "--overwrite", "--no-report", *FAST)
+    rc, _ = run(
+        capsys,
+        "select",
+        str(tmp_path / "in"),
+        "-k",
+        "2",
+        "--out",
+        str(out),
+        "--overwrite",
+        "--no-report",
+        *FAST,
+    )
     assert rc == 0 and (out / "selection.json").exists() and not (out / "keep.txt").exists()
 
 
@@ -78,16 +98,26 @@ def test_unwritable_output(tmp_path, capsys):
     write_images(tmp_path / "in", 3)
     blocker = tmp_path / "file"
     blocker.write_text("x")
-    rc, err = run(capsys, "select", str(tmp_path / "in"), "-k", "2", "--out",
-                  str(blocker / "sub"), *FAST)
+    rc, err = run(
+        capsys, "select", str(tmp_path / "in"), "-k", "2", "--out", str(blocker / "sub"), *FAST
+    )
     assert rc == 1 and "error:" in err and "Traceback" not in err
 
 
 def test_output_inside_input_is_refused(tree_digest, tmp_path, capsys):
     write_images(tmp_path / "in", 3)
     before = tree_digest(tmp_path / "in")
-    rc, err = run(capsys, "select", str(tmp_path / "in"), "-k", "2", "--out",
-                  str(tmp_path / "in" / "out"), "--no-report", *FAST)
+    rc, err = run(
+        capsys,
+        "select",
+        str(tmp_path / "in"),
+        "-k",
+        "2",
+        "--out",
+        str(tmp_path / "in" / "out"),
+        "--no-report",
+        *FAST,
+    )
     assert rc == 1 and "inside the input" in err
     assert tree_digest(tmp_path / "in") == before
 
@@ -96,13 +126,31 @@ def test_unreadable_images_are_skipped_or_fatal(tree_digest, tmp_path, capsys):
     write_images(tmp_path / "in", 4)
     (tmp_path / "in" / "IMG_9.png").write_bytes(b"\x89PNG\r\n\x1a\n truncated")
     before = tree_digest(tmp_path / "in")
-    rc, err = run(capsys, "select", str(tmp_path / "in"), "-k", "2", "--out",
-                  str(tmp_path / "o"), "--no-report", *FAST)
+    rc, err = run(
+        capsys,
+        "select",
+        str(tmp_path / "in"),
+        "-k",
+        "2",
+        "--out",
+        str(tmp_path / "o"),
+        "--no-report",
+        *FAST,
+    )
     assert rc == 0 and "IMG_9.png" in err
     doc = json.loads((tmp_path / "o" / "selection.json").read_text())
     assert "IMG_9.png" in doc["input"]["skipped"]
-    rc, err = run(capsys, "select", str(tmp_path / "in"), "-k", "5", "--out",
-                  str(tmp_path / "o2"), "--no-report", *FAST)
+    rc, err = run(
+        capsys,
+        "select",
+        str(tmp_path / "in"),
+        "-k",
+        "5",
+        "--out",
+        str(tmp_path / "o2"),
+        "--no-report",
+        *FAST,
+    )
     assert rc == 1 and "fewer than k=5" in err
     assert tree_digest(tmp_path / "in") == before
 
@@ -115,8 +163,9 @@ def test_mixed_inputs_grayscale_rgba_16bit(tmp_path, capsys):
     Image.fromarray((rng.random((64, 96, 4)) * 255).astype(np.uint8), "RGBA").save(d / "IMG_4.png")
     Image.fromarray((rng.random((64, 96)) * 65535).astype(np.uint16)).save(d / "IMG_5.png")
     Image.fromarray((rng.random((128, 192, 3)) * 255).astype(np.uint8)).save(d / "IMG_6.jpg")
-    rc, err = run(capsys, "select", str(d), "-k", "3", "--out", str(tmp_path / "o"),
-                  "--no-report", *FAST)
+    rc, err = run(
+        capsys, "select", str(d), "-k", "3", "--out", str(tmp_path / "o"), "--no-report", *FAST
+    )
     assert rc == 0, err
     doc = json.loads((tmp_path / "o" / "selection.json").read_text())
     assert doc["input"]["n_frames"] == 6
@@ -127,6 +176,7 @@ def test_mixed_inputs_grayscale_rgba_16bit(tmp_path, capsys):
 def test_demo_and_usage(tmp_path, capsys):
     rc, err = run(capsys, "select", "-k", "2", "--out", str(tmp_path / "o"))
     assert rc == 2 and "--demo" in err
-    rc, err = run(capsys, "select", "x", "-k", "2", "--out", str(tmp_path / "o"),
-                  "--method", "nope")
+    rc, err = run(
+        capsys, "select", "x", "-k", "2", "--out", str(tmp_path / "o"), "--method", "nope"
+    )
     assert rc == 2 and "unknown selector" in err

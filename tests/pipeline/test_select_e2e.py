@@ -93,7 +93,11 @@ def test_beer_video(shared_data, tmp_path):
 
 @pytest.mark.parametrize("method", ["conmax3d", "conmax3d-paper"])
 def test_conmax3d_variants_smoke(method, synthetic_scene, tmp_path):
-    sel = conmax3d.select(synthetic_scene, k=3, method=method,
-                          params={**FAST, "embedder_params": {}},
-                          cache_dir=tmp_path / "c")
+    sel = conmax3d.select(
+        synthetic_scene,
+        k=3,
+        method=method,
+        params={**FAST, "embedder_params": {}},
+        cache_dir=tmp_path / "c",
+    )
     assert len(set(sel.indices)) == 3 and sel.result.method == method

@@ -1,6 +1,5 @@
 """U(S, i) on hand-built bitmaps, and select_by_coverage against a naive reference."""
 
-
 import numpy as np
 import pytest
 
@@ -13,10 +12,13 @@ def table(frames, bitmaps, n_frames):
     s = len(frames)
     bm = np.asarray(bitmaps, dtype=bool)
     return SegmentTable(
-        frame=np.asarray(frames, np.int32), area=bm.reshape(s, -1).sum(1).astype(np.int32),
-        bbox=np.zeros((s, 4), np.int32), bitmaps=bm,
+        frame=np.asarray(frames, np.int32),
+        area=bm.reshape(s, -1).sum(1).astype(np.int32),
+        bbox=np.zeros((s, 4), np.int32),
+        bitmaps=bm,
         embeddings=np.eye(s, 4, dtype=np.float32),
-        thumbs=np.zeros((n_frames, *bm.shape[1:], 3), np.uint8))
+        thumbs=np.zeros((n_frames, *bm.shape[1:], 3), np.uint8),
+    )
 
 
 def grid(cells, hw=(2, 3)):
@@ -31,8 +33,12 @@ def test_utility_exact():
     # frame 1: concept 0 on the left two columns.  frame 2: concept 1 on the middle column.
     frames = [0, 0, 1, 2]
     labels = np.array([0, 1, 0, 1])
-    bms = [grid([(0, 0), (1, 0)]), grid([(0, 1), (1, 1)]),
-           grid([(0, 0), (1, 0), (0, 1), (1, 1)]), grid([(0, 1), (1, 1)])]
+    bms = [
+        grid([(0, 0), (1, 0)]),
+        grid([(0, 1), (1, 1)]),
+        grid([(0, 0), (1, 0), (0, 1), (1, 1)]),
+        grid([(0, 1), (1, 1)]),
+    ]
     items, n_el = concept_elements(np.array(frames), labels, np.array(bms), 3)
     assert n_el == 2 * 6
     assert utility(items, n_el, [], 0) == 4
@@ -44,16 +50,21 @@ def test_utility_exact():
 
 
 def test_outliers_are_ignored():
-    items, _ = concept_elements(np.array([0, 1]), np.array([-1, 0]),
-                                np.array([grid([(0, 0)]), grid([(0, 0)])]), 2)
+    items, _ = concept_elements(
+        np.array([0, 1]), np.array([-1, 0]), np.array([grid([(0, 0)]), grid([(0, 0)])]), 2
+    )
     assert items[0].size == 0 and items[1].size == 1
 
 
 def test_select_by_coverage_picks_and_fill():
     frames = [0, 0, 1, 2]
     labels = np.array([0, 1, 0, 1])
-    bms = [grid([(0, 0), (1, 0)]), grid([(0, 1), (1, 1)]),
-           grid([(0, 0), (1, 0), (0, 1), (1, 1)]), grid([(0, 1), (1, 1)])]
+    bms = [
+        grid([(0, 0), (1, 0)]),
+        grid([(0, 1), (1, 1)]),
+        grid([(0, 0), (1, 0), (0, 1), (1, 1)]),
+        grid([(0, 1), (1, 1)]),
+    ]
     t = table(frames, bms, 4)  # frame 3 has no segment at all
     res, order = select_by_coverage(t, labels, frames_n=4, k=4, pool=[0, 1, 2, 3])
     assert order == [0, 1]  # tie 4 vs 4 goes to frame 0; then frame 1 adds 2; then nothing
