@@ -180,3 +180,23 @@ def test_demo_and_usage(tmp_path, capsys):
         capsys, "select", "x", "-k", "2", "--out", str(tmp_path / "o"), "--method", "nope"
     )
     assert rc == 2 and "unknown selector" in err
+
+
+def test_link_symlinks_the_originals(tmp_path, capsys):
+    write_images(tmp_path / "in", 3)
+    rc, err = run(
+        capsys,
+        "select",
+        str(tmp_path / "in"),
+        "-k",
+        "2",
+        "--out",
+        str(tmp_path / "o"),
+        "--link",
+        "--no-report",
+        *FAST,
+    )
+    assert rc == 0, err
+    links = sorted((tmp_path / "o" / "images").iterdir())
+    assert len(links) == 2 and all(p.is_symlink() for p in links)
+    assert all(p.resolve().parent == (tmp_path / "in").resolve() for p in links)
