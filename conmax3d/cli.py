@@ -166,6 +166,7 @@ def _summary(sel: Any, out: Path) -> str:
 
 def cmd_select(a: argparse.Namespace) -> int:
     from conmax3d.pipeline import select
+    from conmax3d.pipeline.outputs import check_output_folder
 
     if a.demo == bool(a.input):
         raise UsageError("give either an INPUT or --demo")
@@ -177,8 +178,7 @@ def cmd_select(a: argparse.Namespace) -> int:
     out = Path(a.out)
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out} exists and is not a folder")
-    if out.is_dir() and any(out.iterdir()) and not a.overwrite:
-        raise ConMax3DError(f"output folder {out} exists and is not empty (use --overwrite)")
+    check_output_folder(out, overwrite=a.overwrite)
     bars = _Bars(enabled=not a.quiet)
     sel = select(
         source,

@@ -107,6 +107,17 @@ def selection_document(sel: Selection) -> dict[str, Any]:
     )
 
 
+def check_output_folder(out: Path, *, overwrite: bool = False) -> None:
+    """Refuse an output that is a file, or a non-empty folder without ``overwrite``.
+
+    Cheap, so callers run it before minutes of work as well as just before writing.
+    """
+    if out.exists() and not out.is_dir():
+        raise InputError(f"output {out} exists and is not a folder")
+    if out.is_dir() and any(out.iterdir()) and not overwrite:
+        raise InputError(f"output folder {out} exists and is not empty (use --overwrite)")
+
+
 def _check_destination(out: Path, sel: Selection, overwrite: bool) -> None:
     root = Path(sel.frames.root).resolve()
     root_dir = root if root.is_dir() else root.parent
@@ -116,10 +127,7 @@ def _check_destination(out: Path, sel: Selection, overwrite: bool) -> None:
             f"output folder {out} lies inside the input {root_dir}: "
             "choose another --out (the input is never written to)"
         )
-    if out.exists() and not out.is_dir():
-        raise InputError(f"output {out} exists and is not a folder")
-    if out.is_dir() and any(out.iterdir()) and not overwrite:
-        raise InputError(f"output folder {out} exists and is not empty (use --overwrite)")
+    check_output_folder(out, overwrite=overwrite)
     parent = dest.parent
     try:
         parent.mkdir(parents=True, exist_ok=True)

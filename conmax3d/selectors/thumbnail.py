@@ -65,13 +65,14 @@ class ThumbnailSelector:
         }
         t1 = time.perf_counter()
         picks = []
-        for window in even_windows(pool, k):
+        windows = even_windows(pool, k)
+        for window in windows:
             j, d = most_typical(np.stack([hists[i] for i in window]))
             picks.append(Pick(index=window[j], score=float(d[j])))
         return SelectionResult(
             method=self.name,
             picks=picks,
             params={},
-            stats={"pool_size": len(pool), "window_sizes": [len(w) for w in even_windows(pool, k)]},
+            stats={"pool_size": len(pool), "window_sizes": [len(w) for w in windows]},
             timings={"histograms": t1 - t0, "select": time.perf_counter() - t1},
         )
