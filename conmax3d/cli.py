@@ -85,26 +85,20 @@ def _add_select(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--sam-checkpoint", default=None, help="SAM checkpoint path (--segmenter sam)")
     g.add_argument("--sam-model", default=None, choices=["vit_b", "vit_l", "vit_h"])
     g.add_argument("--embedder", default=None, help="efficientnet (default) or color")
-    g.add_argument(
-        "--embed-mode",
-        default=None,
-        choices=["crop", "pool"],
-        help="efficientnet: one forward per segment crop, or per frame then pooled",
-    )
-    g.add_argument(
-        "--min-cluster-size",
-        type=int,
-        default=None,
-        help="HDBSCAN min cluster size (default max(2, N // 4))",
-    )
-    g.add_argument("--min-samples", type=int, default=None)
-    g.add_argument("--dims", type=int, default=None, help="PCA dimensions before HDBSCAN")
-    g.add_argument(
-        "--bitmap-scale",
-        type=int,
-        default=None,
-        help="coverage bitmaps are the frame downscaled by this (default 4)",
-    )
+    # (flag, type, choices, help): every ConMax3D option defaults to None (the selector's own)
+    options: list[tuple[str, Any, list[str] | None, str]] = [
+        ("--embed-mode", str, ["crop", "pool"], "efficientnet: per segment crop, or pooled"),
+        ("--min-cluster-size", int, None, "HDBSCAN min cluster size (default max(2, N // 4))"),
+        ("--min-samples", int, None, "HDBSCAN min_samples (default 3)"),
+        ("--dims", int, None, "PCA dimensions before HDBSCAN (default 16)"),
+        ("--bitmap-scale", int, None, "coverage bitmaps: the frame downscaled by this (4)"),
+        ("--outliers", str, ["discard", "singleton"], "outlier segments: dropped or one each"),
+        ("--strata", str, ["none", "order"], "order: one pick per k windows of input order"),
+        ("--sharpness", float, None, "weight of the sharpness-weighted pixels (default 0)"),
+        ("--spread", float, None, "weight of the appearance-spread term (default 0)"),
+    ]
+    for flag, typ, choices, text in options:
+        g.add_argument(flag, type=typ, choices=choices, default=None, help=text)
     s = p.add_argument_group("input")
     s.add_argument("--long-side", type=int, default=504, help="working resolution (default 504)")
     s.add_argument("--downscale", type=int, default=None, help="LLFF: use images_N")
@@ -125,9 +119,8 @@ def _add_select(sub: argparse._SubParsersAction) -> None:
 
 
 def _selector_params(a: argparse.Namespace) -> dict[str, Any]:
+    """The ConMax3D options given; a selector that does not take one refuses it by name."""
     params: dict[str, Any] = {}
-    if a.method not in ("conmax3d", "conmax3d-paper"):
-        return params
     seg: dict[str, Any] = {}
     if a.sam_checkpoint:
         seg["checkpoint"] = a.sam_checkpoint
@@ -141,7 +134,16 @@ def _selector_params(a: argparse.Namespace) -> dict[str, Any]:
         params["embedder"] = a.embedder
     if a.embed_mode:
         params["embedder_params"] = {"mode": a.embed_mode}
-    for name in ("min_cluster_size", "min_samples", "dims", "bitmap_scale"):
+    for name in (
+        "min_cluster_size",
+        "min_samples",
+        "dims",
+        "bitmap_scale",
+        "outliers",
+        "strata",
+        "sharpness",
+        "spread",
+    ):
         if getattr(a, name) is not None:
             params[name] = getattr(a, name)
     return params

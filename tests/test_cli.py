@@ -24,3 +24,20 @@ def test_bench_summarize_needs_a_folder(capsys):
 def test_version(capsys):
     assert main(["--version"]) == 0
     assert "conmax3d" in capsys.readouterr().out
+
+
+def test_conmax3d_options_reach_the_selector_or_are_refused(tmp_path, capsys):
+    import json
+
+    out = tmp_path / "a"
+    args = ["select", "--demo", "-k", "4", "--no-report", "--out", str(out)]
+    assert main([*args, "--strata", "order", "--sharpness", "0.5", "--outliers", "singleton"]) == 0
+    params = json.loads((out / "selection.json").read_text())["params"]
+    assert params["strata"] == "order" and params["sharpness"] == 0.5
+    assert params["outliers"] == "singleton"
+    capsys.readouterr()
+    bad = ["select", "--demo", "-k", "4", "--out", str(tmp_path / "b"), "--method", "uniform"]
+    assert main([*bad, "--bitmap-scale", "8"]) == 2
+    err = capsys.readouterr().err
+    assert "bad parameters for selector 'uniform'" in err and "bitmap_scale" in err
+    assert not (tmp_path / "b").exists()

@@ -32,7 +32,8 @@ class BenchConfig:
         scenes: Scene folders (anything ``conmax3d.sources.open_source`` opens and that has
             cameras); relative paths are resolved against ``data_dir``. The results folder
             of a scene is its last path component.
-        methods: Registered selector names.
+        methods: Registered selector names, or variants ``name@label`` (a selector with
+            its own ``method_params`` entry and results folder, e.g. ``conmax3d@strata``).
         ks: Frame budgets.
         scene_ks: Per-scene budgets replacing ``ks`` (key: scene folder name).
         seeds: Selection seeds of the methods in ``seeded_methods``.
@@ -42,9 +43,11 @@ class BenchConfig:
         backend_params: The backend's keyword parameters.
         iterations: Training iterations, passed to the backend as ``iterations`` unless
             ``backend_params`` sets it (None: the backend's default).
-        method_params: Per-method selector parameters.
+        method_params: Per-method (or per-variant) selector parameters.
         protocol: "holdout" or "complement".
         holdout_every: Test-view spacing of the holdout protocol.
+        holdout_offset: Position of the first test view (0: the LLFF convention, views
+            0, 8, 16...; 4: views 4, 12, 20..., the same spacing in the other phase).
         long_side: Training / evaluation resolution (long side, pixels).
         select_long_side: Working resolution the selectors see.
         source_params: Extra keyword arguments of ``open_source`` (``downscale``...).
@@ -71,6 +74,7 @@ class BenchConfig:
     method_params: dict[str, dict[str, Any]] = field(default_factory=dict)
     protocol: str = "holdout"
     holdout_every: int = 8
+    holdout_offset: int = 0
     long_side: int = 126
     select_long_side: int = 504
     source_params: dict[str, Any] = field(default_factory=dict)
@@ -117,10 +121,18 @@ class BenchConfig:
         self.trainer_seeds = [check_int("trainer_seed", s, low=0) for s in self.trainer_seeds]
         check_choice("protocol", self.protocol, PROTOCOLS)
         check_int("holdout_every", self.holdout_every, low=2)
+        check_int("holdout_offset", self.holdout_offset, low=0, high=self.holdout_every - 1)
         check_int("long_side", self.long_side, low=16)
         check_int("select_long_side", self.select_long_side, low=16)
         if self.iterations is not None:
             check_int("iterations", self.iterations, low=1)
+        for m in self.methods:
+            if "@" in m and (not m.split("@", 1)[1] or not m.split("@", 1)[0]):
+                raise UsageError(f"method variant {m!r} must read 'selector@label'")
+        unknown_params = set(self.method_params) - set(self.methods)
+        if unknown_params:
+            listed = ", ".join(sorted(unknown_params))
+            raise UsageError(f"method_params names methods not in the config: {listed}")
         names = [scene_name(s) for s in self.scenes]
         if len(set(names)) != len(names):
             raise UsageError(f"scene folder names must be unique, got {names}")
@@ -204,6 +216,11 @@ class RunSpec:
         )
 
 
+def selector_name(method: str) -> str:
+    """The registered selector of a method entry: ``"conmax3d@strata"`` -> ``"conmax3d"``."""
+    return method.split("@", 1)[0]
+
+
 def scene_name(scene: str) -> str:
     """The results-folder name of a scene entry (its last path component)."""
     if scene.startswith(SYNTHETIC_PREFIX):
@@ -252,9 +269,10 @@ def plan_runs(config: BenchConfig) -> list[RunSpec]:
     return runs
 
 
-def holdout_split(names: Sequence[str], every: int) -> tuple[list[int], list[int]]:
-    """``(pool, test)`` indices: every ``every``-th frame by sorted name is a test view."""
+def holdout_split(names: Sequence[str], every: int, offset: int = 0) -> tuple[list[int], list[int]]:
+    """``(pool, test)`` indices: every ``every``-th frame by sorted name, from position
+    ``offset``, is a test view."""
     order = sorted(range(len(names)), key=lambda i: names[i])
-    test = sorted(order[::every])
+    test = sorted(order[offset::every])
     tset = set(test)
     return [i for i in range(len(names)) if i not in tset], test

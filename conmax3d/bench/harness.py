@@ -50,6 +50,7 @@ from conmax3d.bench.config import (  # noqa: F401  (re-exported: the harness's A
     plan_runs,
     resolve_scene,
     scene_name,
+    selector_name,
 )
 from conmax3d.errors import ConMax3DError, InputError, UsageError
 from conmax3d.progress import ProgressCallback, no_progress
@@ -92,7 +93,7 @@ def _save_png(path: Path, img: np.ndarray) -> None:
 def run_settings(config: BenchConfig, backend: Backend, method: str) -> dict[str, Any]:
     """What a finished run's results depend on besides its RunSpec (compared on resume)."""
     params = backend.params()
-    return _jsonable(
+    settings = _jsonable(
         {
             "protocol": config.protocol,
             "holdout_every": config.holdout_every if config.protocol == "holdout" else None,
@@ -107,6 +108,10 @@ def run_settings(config: BenchConfig, backend: Backend, method: str) -> dict[str
             "max_points": config.max_points,
         }
     )
+    if config.protocol == "holdout" and config.holdout_offset:
+        # Only when set, so that runs recorded before the option existed stay valid.
+        settings["holdout_offset"] = config.holdout_offset
+    return settings
 
 
 def _is_done(folder: Path, settings: dict[str, Any]) -> bool:
@@ -164,7 +169,7 @@ def run_bench(
     root.mkdir(parents=True, exist_ok=True)
     _write_json(root / "bench.json", config.to_dict())
     for m in config.methods:
-        SELECTORS.get(m)  # fail before any work on an unknown name
+        SELECTORS.get(selector_name(m))  # fail before any work on an unknown name
     if backend is None:
         backend = BACKENDS.create(config.backend, **config.resolved_backend_params())
     elif backend.name != config.backend:
@@ -184,7 +189,7 @@ def run_bench(
         if frames.cameras is None:
             raise InputError(f"{path}: the scene has no camera poses; cannot benchmark")
         pool, test = (
-            holdout_split(frames.names, config.holdout_every)
+            holdout_split(frames.names, config.holdout_every, config.holdout_offset)
             if config.protocol == "holdout"
             else (None, None)
         )
@@ -196,7 +201,7 @@ def run_bench(
                 sel = select(
                     frames,
                     k,
-                    method=method,
+                    method=selector_name(method),
                     params=config.method_params.get(method),
                     seed=seed,
                     pool=pool,

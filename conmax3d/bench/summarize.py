@@ -144,8 +144,15 @@ def _settings(runs: list[RunResult]) -> list[str]:
         return ", ".join(v.strip('"') for v in vals)
 
     backends = sorted({r.backend for r in runs})
+    offsets = sorted({int(r.config.get("holdout_offset") or 0) for r in runs})
+    protocol = values("protocol")
+    if protocol == "holdout" and values("holdout_every") != "null":
+        protocol += (
+            f" (every {values('holdout_every')}th frame by sorted name from position "
+            f"{', '.join(map(str, offsets))})"
+        )
     return [
-        f"- protocol: {values('protocol')}",
+        f"- protocol: {protocol}",
         f"- training / evaluation resolution: long side {values('long_side')} px",
         f"- iterations: {values('iterations')}",
         f"- backend: {', '.join(backends)}",

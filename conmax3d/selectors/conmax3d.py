@@ -27,6 +27,9 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
+OUTLIER_RULES = ("discard", "singleton")
+STRATA = ("none", "order")
+
 
 @SELECTORS.register("conmax3d")
 @dataclass
@@ -48,6 +51,13 @@ class ConMax3D:
         bitmap_scale: P(i, c) bitmaps are the frame downscaled by this factor.
         spread: Weight of the pose-free appearance-representation term
             (:mod:`conmax3d.selectors.spread`); 0, the default, is the paper's objective.
+        sharpness: Weight of the sharpness refinement of concept pixels
+            (:mod:`conmax3d.selectors.quality`); 0 is the paper's objective.
+        outliers: What happens to HDBSCAN's outlier segments: ``"discard"`` (the paper)
+            or ``"singleton"`` (each becomes a concept of its own).
+        strata: ``"none"`` (the paper) or ``"order"``: at most one pick in each of ``k``
+            consecutive windows of the pool in input (capture) order, a partition-matroid
+            constraint on the same objective. It uses the order of the frames, not poses.
     """
 
     segmenter: str = "felzenszwalb"
@@ -60,6 +70,9 @@ class ConMax3D:
     min_samples: int | None = 3
     bitmap_scale: int = 4
     spread: float = 0.0
+    sharpness: float = 0.0
+    outliers: str = "discard"
+    strata: str = "none"
     name: str = field(default="conmax3d", init=False)
 
     def __post_init__(self) -> None:
@@ -67,6 +80,9 @@ class ConMax3D:
         check_int("dims", self.dims, low=1)
         check_int("bitmap_scale", self.bitmap_scale, low=1)
         check_float("spread", self.spread, low=0.0)
+        check_float("sharpness", self.sharpness, low=0.0)
+        check_choice("outliers", self.outliers, OUTLIER_RULES)
+        check_choice("strata", self.strata, STRATA)
         if self.min_cluster_size is not None:
             check_int("min_cluster_size", self.min_cluster_size, low=2)
         if self.min_samples is not None:
@@ -106,14 +122,19 @@ class ConMax3D:
             seed=ctx.seed,
         )
         timings["concepts"] = time.perf_counter() - t0
+        labels = concepts.labels
+        if self.outliers == "singleton":
+            labels = singleton_outliers(labels)
         t0 = time.perf_counter()
         result, order = select_by_coverage(
             table,
-            concepts.labels,
+            labels,
             frames_n=len(frames),
             k=k,
             pool=ctx.pool_indices(len(frames)),
             spread=self.spread,
+            sharpness=self.sharpness,
+            strata=k if self.strata == "order" else 0,
         )
         timings["select"] = time.perf_counter() - t0
         result.method = self.name
@@ -129,10 +150,19 @@ class ConMax3D:
         )
         if concepts.fallback:
             result.warnings.append(f"HDBSCAN found no concept; fallback: {concepts.fallback}")
-        result.artifacts = segment_artifacts(table, concepts.labels, concepts.reduced, frames)
+        result.artifacts = segment_artifacts(table, labels, concepts.reduced, frames)
         result.artifacts["curve_order"] = np.asarray(order, np.int32)
         result.artifacts["curve"] = np.asarray(result.curve or [], np.float64)
         return result
+
+
+def singleton_outliers(labels: np.ndarray) -> np.ndarray:
+    """Labels with every outlier (``-1``) turned into a concept of its own."""
+    out = np.asarray(labels).copy()
+    bad = np.flatnonzero(out < 0)
+    start = max(int(out.max()) + 1, 0) if out.size else 0
+    out[bad] = start + np.arange(bad.size)
+    return out
 
 
 def frame_features(table: SegmentTable, n_frames: int) -> np.ndarray:
@@ -151,6 +181,8 @@ def select_by_coverage(
     k: int,
     pool: list[int],
     spread: float = 0.0,
+    sharpness: float = 0.0,
+    strata: int = 0,
 ) -> tuple[SelectionResult, list[int]]:
     """Greedy concept-pixel coverage over ``pool``, then the fill rule if needed.
 
@@ -165,23 +197,46 @@ def select_by_coverage(
             concept coverage, both normalised to 1 for the whole set; 0 is the paper's
             objective. ``Pick.gain`` stays U(S, i) in concept-pixels either way, and
             ``Pick.score`` holds the combined objective's gain.
+        sharpness: Weight of the sharpness refinement (:mod:`.quality`), normalised the
+            same way.
+        strata: When > 0, at most one pick in each of ``strata`` consecutive windows of
+            the pool (partition-matroid greedy); 0: unconstrained.
 
     Returns:
         The result and the full greedy order (until nothing is left to gain).
     """
     items, n_el = concept_elements(table.frame, labels, table.bitmaps, frames_n)
     pool_total = float(np.unique(np.concatenate([items[i] for i in pool])).size) if pool else 0.0
-    if spread > 0 and pool:
-        from conmax3d.selectors.spread import appearance_descriptors, representation_elements
+    groups = None
+    if strata > 0 and pool:
+        from conmax3d.selectors.uniform import even_windows
 
-        rep, n_rep = representation_elements(appearance_descriptors(table.thumbs))
-        weights = np.concatenate(
-            [np.full(n_el, 1.0 / max(pool_total, 1.0)), np.full(n_rep, spread / n_rep)]
+        groups = -1 - np.arange(frames_n)  # frames outside the pool: a group each
+        for g, window in enumerate(even_windows(pool, strata)):
+            groups[window] = g
+    if (spread > 0 or sharpness > 0) and pool:
+        combined, n_all, weights = _combined_objective(
+            table, items, n_el, pool_total, spread=spread, sharpness=sharpness
         )
-        combined = [np.concatenate([items[i], n_el + rep[i]]) for i in range(frames_n)]
-        steps = greedy_lazy(combined, n_el + n_rep, len(pool), weights=weights, candidates=pool)
+        steps = greedy_lazy(
+            combined, n_all, len(pool), weights=weights, candidates=pool, groups=groups
+        )
     else:
-        steps = greedy_lazy(items, n_el, len(pool), candidates=pool)
+        steps = greedy_lazy(items, n_el, len(pool), candidates=pool, groups=groups)
+    if groups is not None and len(steps) >= min(strata, len(pool)):
+        # Past the k constrained picks, the curve goes on with the unconstrained greedy
+        # on what is left, so the report's coverage-versus-budget curve covers every k.
+        covered0 = np.zeros(n_el, dtype=bool)
+        for st in steps:
+            covered0[items[st.item]] = True
+        taken = {st.item for st in steps}
+        rest = greedy_lazy(
+            [a[~covered0[a]] for a in items],
+            n_el,
+            len(pool),
+            candidates=[i for i in pool if i not in taken],
+        )
+        steps = steps + rest
     order = [s.item for s in steps]
     # Concept-pixel gains along the order (equal to the steps' gains when spread == 0).
     covered = np.zeros(n_el, dtype=bool)
@@ -193,9 +248,10 @@ def select_by_coverage(
         totals.append((totals[-1] if totals else 0) + gains[-1])
     curve = [t / pool_total for t in totals] if pool_total > 0 else []
     n_pix = int(np.prod(table.bitmaps.shape[1:]))
+    weighted = spread > 0 or sharpness > 0
     news = new_concepts(items, n_pix, order[:k])
     picks = [
-        Pick(index=i, gain=g, coverage=c, new_concepts=nc, score=st.gain if spread > 0 else None)
+        Pick(index=i, gain=g, coverage=c, new_concepts=nc, score=st.gain if weighted else None)
         for i, g, c, nc, st in zip(order[:k], gains, curve, news, steps, strict=False)
     ]
     warnings = []
@@ -219,6 +275,53 @@ def select_by_coverage(
         stats={"coverage": picks[-1].coverage if picks else 0.0},
     )
     return result, order
+
+
+def _combined_objective(
+    table: SegmentTable,
+    items: list[np.ndarray],
+    n_el: int,
+    pool_total: float,
+    *,
+    spread: float,
+    sharpness: float,
+) -> tuple[list[np.ndarray], int, np.ndarray]:
+    """Concept coverage plus the weighted extra terms, as one weighted coverage instance.
+
+    Each term is normalised so that the whole frame set scores 1 (times its weight); the
+    sum of coverage functions is a coverage function, so the greedy guarantee holds.
+    """
+    n_pix = int(np.prod(table.bitmaps.shape[1:]))
+    parts = [items]
+    sizes = [n_el]
+    weights = [np.full(n_el, 1.0 / max(pool_total, 1.0))]
+    if sharpness > 0:
+        from conmax3d.selectors.quality import (
+            SHARPNESS_QUANTILES,
+            local_sharpness,
+            quality_elements,
+            sharpness_levels,
+        )
+
+        n_lv = len(SHARPNESS_QUANTILES)
+        levels = sharpness_levels(local_sharpness(table.thumbs))
+        q_items, n_q = quality_elements(items, n_el, n_pix, levels, n_lv)
+        parts.append(q_items)
+        sizes.append(n_q)
+        weights.append(np.full(n_q, sharpness / max(pool_total * n_lv, 1.0)))
+    if spread > 0:
+        from conmax3d.selectors.spread import appearance_descriptors, representation_elements
+
+        rep, n_rep = representation_elements(appearance_descriptors(table.thumbs))
+        parts.append(rep)
+        sizes.append(n_rep)
+        weights.append(np.full(n_rep, spread / n_rep))
+    offsets = np.cumsum([0, *sizes[:-1]])
+    combined = [
+        np.concatenate([p[i] + off for p, off in zip(parts, offsets, strict=True)])
+        for i in range(len(items))
+    ]
+    return combined, int(sum(sizes)), np.concatenate(weights)
 
 
 def segment_artifacts(

@@ -8,6 +8,9 @@ submodular, so the greedy choice is within ``1 - 1/e`` of the optimum.
 Both implementations pick, at each step, the item of largest marginal gain, ties going to
 the lowest item index, and stop early when no item gains anything: the lazy one
 (Minoux's priority queue of stale upper bounds) returns exactly what the naive one does.
+
+Optional ``groups`` (one group id per item) add a partition-matroid constraint: at most
+one pick per group. Greedy under a matroid is within 1/2 of the constrained optimum.
 """
 
 from __future__ import annotations
@@ -48,6 +51,15 @@ def _candidates(n: int, candidates: Sequence[int] | None) -> list[int]:
     return list(range(n)) if candidates is None else sorted({int(c) for c in candidates})
 
 
+def _groups(n: int, groups: Sequence[int] | np.ndarray | None) -> np.ndarray | None:
+    if groups is None:
+        return None
+    g = np.asarray(groups, dtype=np.int64)
+    if g.shape != (n,):
+        raise ValueError(f"groups must hold one group id per item ({n}), got shape {g.shape}")
+    return g
+
+
 def greedy_naive(
     items: Sequence[np.ndarray],
     n_elements: int,
@@ -55,6 +67,7 @@ def greedy_naive(
     *,
     weights: np.ndarray | None = None,
     candidates: Sequence[int] | None = None,
+    groups: Sequence[int] | np.ndarray | None = None,
 ) -> list[GreedyStep]:
     """Reference greedy: recompute every candidate's gain at every step.
 
@@ -64,11 +77,14 @@ def greedy_naive(
         k: Maximum number of picks.
         weights: ``(n_elements,)`` element weights (default 1).
         candidates: Items that may be picked (default all).
+        groups: ``(len(items),)`` group id of each item; at most one pick per group.
 
     Returns:
-        The picks in order; fewer than ``k`` when every remaining gain is 0.
+        The picks in order; fewer than ``k`` when every remaining gain is 0 (or every
+        group is used).
     """
     arrs, w = _prepare(items, n_elements, weights)
+    g = _groups(len(arrs), groups)
     covered = np.zeros(n_elements, dtype=bool)
     remaining = _candidates(len(arrs), candidates)
     steps: list[GreedyStep] = []
@@ -79,6 +95,8 @@ def greedy_naive(
         if gains[best] <= 0:
             break
         item = remaining.pop(best)
+        if g is not None:
+            remaining = [i for i in remaining if g[i] != g[item]]
         covered[arrs[item]] = True
         total += gains[best]
         steps.append(GreedyStep(item, gains[best], total))
@@ -92,6 +110,7 @@ def greedy_lazy(
     *,
     weights: np.ndarray | None = None,
     candidates: Sequence[int] | None = None,
+    groups: Sequence[int] | np.ndarray | None = None,
 ) -> list[GreedyStep]:
     """Lazy greedy with the same result as :func:`greedy_naive`, usually far fewer evaluations.
 
@@ -100,6 +119,8 @@ def greedy_lazy(
     next bound (or equals it with a lower index) is the true argmax.
     """
     arrs, w = _prepare(items, n_elements, weights)
+    g = _groups(len(arrs), groups)
+    used: set[int] = set()
     covered = np.zeros(n_elements, dtype=bool)
     heap = [(-float(w[arrs[i]].sum()), i) for i in _candidates(len(arrs), candidates)]
     heapq.heapify(heap)
@@ -107,6 +128,8 @@ def greedy_lazy(
     total = 0.0
     while heap and len(steps) < k:
         _, item = heapq.heappop(heap)
+        if g is not None and int(g[item]) in used:
+            continue
         a = arrs[item]
         gain = float(w[a[~covered[a]]].sum())
         if heap and (-gain, item) > heap[0]:
@@ -114,6 +137,8 @@ def greedy_lazy(
             continue
         if gain <= 0:
             break
+        if g is not None:
+            used.add(int(g[item]))
         covered[a] = True
         total += gain
         steps.append(GreedyStep(item, gain, total))

@@ -215,23 +215,47 @@ def test_backend_name_must_match(data_dir: str, tmp_path: Path) -> None:
         run_bench(cfg, tmp_path / "r", backend=MeanImageBackend())
 
 
+def toy_config(tmp_path: Path, **kw: Any) -> BenchConfig:
+    """The generated toy scene with the mean-image backend (seconds per run)."""
+    base: dict[str, Any] = {
+        "scenes": ["synthetic:toy"],
+        "methods": ["uniform"],
+        "ks": [3],
+        "trainer_seeds": [0],
+        "backend": "mean-image",
+        "long_side": 32,
+        "lpips": [],
+        "select_long_side": 160,
+        "cache_dir": str(tmp_path / "cache"),
+    }
+    return BenchConfig(**{**base, **kw})
+
+
 def test_toy_synthetic_scene(tmp_path: Path) -> None:
-    cfg = BenchConfig(
-        scenes=["synthetic:toy"],
-        methods=["uniform"],
-        ks=[3, 6],
-        trainer_seeds=[0],
-        backend="mean-image",
-        long_side=32,
-        lpips=[],
-        select_long_side=160,
-        cache_dir=str(tmp_path / "cache"),
-    )
+    cfg = toy_config(tmp_path, ks=[3, 6])
     folders = run_bench(cfg, tmp_path / "r", backend=MeanImageBackend())
     assert [f.parent.name for f in folders] == ["k3", "k6"]
     assert (tmp_path / "r" / "_scenes" / "toy" / "transforms.json").is_file()
     metrics = json.loads((folders[0] / "metrics.json").read_text())
     assert metrics["n_views"] == 3  # 24 frames: test views 0, 8, 16
+
+
+def test_method_variants_run_a_selector_with_their_own_params(tmp_path: Path) -> None:
+    cfg = toy_config(
+        tmp_path,
+        methods=["uniform", "conmax3d@strata"],
+        method_params={"conmax3d@strata": {"strata": "order", "segmenter": "slic"}},
+        ks=[4],
+    )
+    folders = run_bench(cfg, tmp_path / "r", backend=MeanImageBackend())
+    assert folders[1].parent.parent.name == "conmax3d@strata"
+    sel = json.loads((folders[1] / "selection.json").read_text())
+    assert sel["method"] == "conmax3d"
+    assert sel["params"]["strata"] == "order" and sel["params"]["segmenter"] == "slic"
+    with pytest.raises(UsageError, match="selector@label"):
+        BenchConfig(scenes=["x"], methods=["conmax3d@"])
+    with pytest.raises(UsageError, match="method_params names methods not in the config"):
+        BenchConfig(scenes=["x"], methods=["uniform"], method_params={"fvs": {}})
 
 
 def _splat_available() -> bool:

@@ -94,3 +94,42 @@ def test_farthest_fill():
     # nearest the mean (3.25) first, then the farthest from it
     assert farthest_fill(feats, [], [0, 1, 2, 3], 2) == [2, 3]
     assert farthest_fill(feats, [0, 1, 2, 3], [0, 1, 2, 3], 2) == []
+
+
+def test_groups_allow_one_pick_per_group():
+    items = [np.array([0, 1, 2]), np.array([0, 1, 3]), np.array([4]), np.array([5, 6])]
+    groups = [0, 0, 1, 1]
+    for fn in (greedy_naive, greedy_lazy):
+        steps = fn(items, 7, 4, groups=groups)
+        # item 1 would add element 3 but shares group 0 with item 0; item 2 loses to 3
+        assert [s.item for s in steps] == [0, 3]
+        assert [s.gain for s in steps] == [3, 2]
+
+
+def test_groups_must_match_items():
+    with pytest.raises(ValueError, match="one group id per item"):
+        greedy_lazy([np.array([0])], 1, 1, groups=[0, 1])
+
+
+@pytest.mark.parametrize("seed", range(30))
+def test_lazy_equals_naive_under_groups(seed):
+    rng = np.random.default_rng(seed)
+    items = random_instance(rng, 14, 40, 0.15)
+    groups = rng.integers(0, 5, 14)
+    w = rng.random(40) if seed % 2 else None
+    naive = greedy_naive(items, 40, 6, weights=w, groups=groups)
+    lazy = greedy_lazy(items, 40, 6, weights=w, groups=groups)
+    assert [(s.item, s.gain) for s in naive] == [(s.item, s.gain) for s in lazy]
+    assert len({int(groups[s.item]) for s in lazy}) == len(lazy)
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_grouped_greedy_is_half_of_the_constrained_optimum(seed):
+    # Greedy under a partition matroid is a 1/2-approximation.
+    rng = np.random.default_rng(100 + seed)
+    items = random_instance(rng, 8, 20, 0.25)
+    groups = np.repeat(np.arange(4), 2)
+    got = coverage_total(items, 20, [s.item for s in greedy_lazy(items, 20, 4, groups=groups)])
+    feasible = itertools.product(*np.split(np.arange(8), 4))
+    best = max(coverage_total(items, 20, list(c)) for c in feasible)
+    assert got >= 0.5 * best
