@@ -29,7 +29,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from conmax3d.bench.config import holdout_split, selector_name  # noqa: E402
+from conmax3d.bench.config import BenchConfig, holdout_split, selector_name  # noqa: E402
 from conmax3d.bench.proximity import EPS, fit_proximity_model, view_distances  # noqa: E402
 from conmax3d.pipeline.select import select  # noqa: E402
 from conmax3d.sources import open_source  # noqa: E402
@@ -44,14 +44,27 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--methods", nargs="+", default=["uniform", "fvs", "conmax3d"])
     ap.add_argument("--every", type=int, default=8)
     ap.add_argument("--scenes", nargs="*", default=None, help="scene names (default: all)")
+    ap.add_argument(
+        "--configs", nargs="*", default=[], type=Path, help="bench configs with method_params"
+    )
     args = ap.parse_args(argv)
     args.methods = ["uniform", *[m for m in args.methods if m != "uniform"]]
+    # The selectors' per-run warnings (fill rule, fallbacks) would drown the table.
     logging.disable(logging.WARNING)
+    try:
+        return _run(args)
+    finally:
+        logging.disable(logging.NOTSET)
+
+
+def _run(args: argparse.Namespace) -> int:
     runs = load_runs(args.results)
     params: dict[str, dict] = {}
     for cfg in args.results.glob("*/*/k*/*/config.json"):
         c = json.loads(cfg.read_text())
         params.setdefault(c["method"], c.get("method_params") or {})
+    for path in args.configs:
+        params.update(BenchConfig.load(path).method_params)
     by_scene: dict[str, list[dict]] = defaultdict(list)
     for r in runs:
         by_scene[r["scene"]].append(r)

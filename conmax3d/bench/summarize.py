@@ -162,11 +162,50 @@ def _settings(runs: list[RunResult]) -> list[str]:
     ]
 
 
+def difference_table(
+    agg: dict[tuple[str, str, int], dict[str, Any]],
+    reference: str,
+    *,
+    metric: str = "psnr",
+    methods_order: list[str] | None = None,
+) -> list[str]:
+    """Markdown rows: each method's per-scene ``metric`` minus ``reference``'s, same k.
+
+    Columns: every scene, the mean over the scenes both have, and the worst scene (the
+    issue-6 target reads "mean at least +0.5 dB, no scene below -0.3 dB"). Empty when the
+    reference has no runs.
+    """
+    scenes = sorted({s for s, _, _ in agg})
+    ks = sorted({k for _, _, k in agg})
+    methods = _order({m for _, m, _ in agg} - {reference}, methods_order or [])
+    if not any(m == reference for _, m, _ in agg):
+        return []
+    lines = [
+        "| method | k | " + " | ".join(scenes) + " | mean | worst |",
+        "|---|---:|" + "---:|" * (len(scenes) + 2),
+    ]
+    for method in methods:
+        for k in ks:
+            diffs: dict[str, float] = {}
+            for scene in scenes:
+                a, b = agg.get((scene, method, k), {}), agg.get((scene, reference, k), {})
+                if metric in a and metric in b:
+                    diffs[scene] = a[metric][0] - b[metric][0]
+            if not diffs:
+                continue
+            cols = [f"{diffs[s]:+.2f}" if s in diffs else "–" for s in scenes]
+            vals = list(diffs.values())
+            cols += [f"{np.mean(vals):+.2f} (n={len(vals)})", f"{min(vals):+.2f}"]
+            lines.append(f"| {method} | {k} | " + " | ".join(cols) + " |")
+    return lines
+
+
 def summarize(
     results_dir: str | os.PathLike[str],
     *,
     charts: bool = True,
     methods_order: list[str] | None = None,
+    reference: str = "uniform",
 ) -> Path:
     """Write ``summary.md`` (and bar charts) for a results folder; return its path.
 
@@ -174,6 +213,7 @@ def summarize(
         results_dir: A folder written by :func:`conmax3d.bench.harness.run_bench`.
         charts: Also write ``summary_<scene>.png`` bar charts.
         methods_order: Row order of the methods (others follow, sorted).
+        reference: Method the PSNR-difference table is relative to.
 
     Raises:
         InputError: No finished run under ``results_dir``.
@@ -222,6 +262,14 @@ def summarize(
         "",
     ]
     lines += _table(mean_rows, metrics, show_n=False)
+    diff = difference_table(agg, reference, methods_order=preferred)
+    if diff:
+        lines += [
+            "",
+            f"## PSNR difference to {reference} (dB; same scene and k)",
+            "",
+            *diff,
+        ]
     for scene in scenes:
         rows = [(m, k, agg[(scene, m, k)]) for m in methods for k in ks if (scene, m, k) in agg]
         lines += ["", f"## {scene}", ""]

@@ -77,13 +77,24 @@ def test_summary_layout(results: Path) -> None:
     assert any("long side 126" in ln for ln in lines)
     # Tables: mean over scenes, then one per scene, methods in the paper's order.
     sections = [ln for ln in lines if ln.startswith("## ")]
-    assert sections == ["## Mean over scenes (fern, horns)", "## fern", "## horns"]
+    assert sections == [
+        "## Mean over scenes (fern, horns)",
+        "## PSNR difference to uniform (dB; same scene and k)",
+        "## fern",
+        "## horns",
+    ]
+    # random - uniform: fern 21.5 - 25, horns 18 - 19; mean -2.25, worst -3.5
+    assert "| random | 10 | -3.50 | -1.00 | -2.25 (n=2) | -3.50 |" in lines
     fern = lines[lines.index("## fern") :]
     rows = [ln for ln in fern if ln.startswith("| random") or ln.startswith("| uniform")][:2]
     assert rows[0].startswith("| random | 10 | 21.50 ± 1.12 (n=4)")
     assert rows[1].startswith("| uniform | 10 | **25.00** | **0.700** | **0.200** |")
     # Mean over scenes: uniform psnr (25 + 19) / 2, random (21.5 + 18) / 2.
-    mean_sec = lines[lines.index("## Mean over scenes (fern, horns)") : lines.index("## fern")]
+    mean_sec = lines[
+        lines.index("## Mean over scenes (fern, horns)") : lines.index(
+            "## PSNR difference to uniform (dB; same scene and k)"
+        )
+    ]
     # Spread: only fern has repeated random runs; uniform ran once per scene (no spread).
     assert any(ln.startswith("| uniform | 10 | **22.00** |") for ln in mean_sec)
     assert any(ln.startswith("| random | 10 | 19.75 ± 1.12 |") for ln in mean_sec)
