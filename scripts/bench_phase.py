@@ -30,12 +30,12 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from conmax3d.bench.config import BenchConfig, holdout_split, selector_name  # noqa: E402
-from conmax3d.bench.proximity import EPS, fit_proximity_model, view_distances  # noqa: E402
+from conmax3d.bench.proximity import EPS, view_distances  # noqa: E402
 from conmax3d.pipeline.select import select  # noqa: E402
 from conmax3d.sources import open_source  # noqa: E402
 
 sys.path.insert(0, str(REPO / "scripts"))
-from bench_proximity import load_runs  # noqa: E402
+from bench_proximity import load_runs, scene_models  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -79,12 +79,7 @@ def _run(args: argparse.Namespace) -> int:
         if fs.cameras is None:
             continue
         c = fs.cameras.centers
-        rows = []
-        for r in rs:
-            views = [v for v, _ in r["views"]]
-            d = view_distances(c, r["picks"], views, 2)
-            rows += [(v, di, p) for (v, p), di in zip(r["views"], d, strict=True)]
-        slope = fit_proximity_model(rows).slope
+        slope = scene_models(rs, {r["path"]: c for r in rs}, 2)[0][scene].slope
         for k in sorted({r["k"] for r in rs}):
             logd = np.zeros((args.every, len(args.methods)))
             for phase in range(args.every):

@@ -26,6 +26,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from conmax3d.bench.proximity import (  # noqa: E402
+    ProximityModel,
     camera_k_median,
     fit_proximity_model,
     view_distances,
@@ -55,6 +56,32 @@ def load_runs(root: Path) -> list[dict]:
     return runs
 
 
+def load_centers(runs: list[dict]) -> dict[str, np.ndarray]:
+    """Camera centres of every scene path the runs use."""
+    centers: dict[str, np.ndarray] = {}
+    for r in runs:
+        if r["path"] not in centers:
+            fs = open_source(r["path"])
+            if fs.cameras is None:
+                raise SystemExit(f"{r['path']}: no poses")
+            centers[r["path"]] = fs.cameras.centers
+    return centers
+
+
+def scene_models(
+    runs: list[dict], centers: dict[str, np.ndarray], n_nearest: int
+) -> tuple[dict[str, ProximityModel], list[np.ndarray]]:
+    """The fitted model of every scene, and each run's per-view distances (run order)."""
+    dists = [
+        view_distances(centers[r["path"]], r["picks"], [v for v, _ in r["views"]], n_nearest)
+        for r in runs
+    ]
+    rows: dict[str, list[tuple[int, float, float]]] = defaultdict(list)
+    for r, d in zip(runs, dists, strict=True):
+        rows[r["scene"]] += [(v, di, p) for (v, p), di in zip(r["views"], d, strict=True)]
+    return {scene: fit_proximity_model(rs) for scene, rs in rows.items()}, dists
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("results", type=Path)
@@ -64,36 +91,22 @@ def main(argv: list[str] | None = None) -> int:
     if not runs:
         print(f"no finished runs under {args.results}", file=sys.stderr)
         return 1
-    centers: dict[str, np.ndarray] = {}
-    for r in runs:
-        if r["path"] not in centers:
-            fs = open_source(r["path"])
-            if fs.cameras is None:
-                raise SystemExit(f"{r['path']}: no poses")
-            centers[r["path"]] = fs.cameras.centers
+    centers = load_centers(runs)
+    models, dists = scene_models(runs, centers, args.n_nearest)
     by_scene: dict[str, list[dict]] = defaultdict(list)
     for r in runs:
         by_scene[r["scene"]].append(r)
     print(f"Proximity model, n_nearest = {args.n_nearest}\n")
     print("| scene | runs | within-view corr(PSNR, log d) | R² | slope dB/log-unit |")
     print("|---|---:|---:|---:|---:|")
-    models = {}
     for scene, rs in sorted(by_scene.items()):
-        rows = []
-        for r in rs:
-            c = centers[r["path"]]
-            d = view_distances(c, r["picks"], [v for v, _ in r["views"]], args.n_nearest)
-            rows += [(v, di, p) for (v, p), di in zip(r["views"], d, strict=True)]
-        m = fit_proximity_model(rows)
-        models[scene] = m
+        m = models[scene]
         print(f"| {scene} | {len(rs)} | {m.corr:.2f} | {m.r2:.2f} | {m.slope:.2f} |")
     print("\n| scene | method | k | measured PSNR | predicted | mean d |")
     print("|---|---|---:|---:|---:|---:|")
     cells: dict[tuple[str, str, int], list[tuple[float, float, float]]] = defaultdict(list)
-    for r in runs:
-        c = centers[r["path"]]
+    for r, d in zip(runs, dists, strict=True):
         views = [v for v, _ in r["views"]]
-        d = view_distances(c, r["picks"], views, args.n_nearest)
         pred = float(models[r["scene"]].predict(views, d).mean())
         cells[(r["scene"], r["method"], r["k"])].append((r["psnr"], pred, float(d.mean())))
     for (scene, method, k), vals in sorted(cells.items()):

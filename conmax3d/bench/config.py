@@ -127,7 +127,8 @@ class BenchConfig:
         if self.iterations is not None:
             check_int("iterations", self.iterations, low=1)
         for m in self.methods:
-            if "@" in m and (not m.split("@", 1)[1] or not m.split("@", 1)[0]):
+            selector, at, label = m.partition("@")
+            if at and not (selector and label):
                 raise UsageError(f"method variant {m!r} must read 'selector@label'")
         unknown_params = set(self.method_params) - set(self.methods)
         if unknown_params:

@@ -15,12 +15,13 @@ import json
 import logging
 import os
 from collections import defaultdict
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from conmax3d.bench.config import RunSpec
 from conmax3d.errors import InputError
 
 log = logging.getLogger(__name__)
@@ -34,18 +35,12 @@ METRICS: dict[str, tuple[str, bool, str]] = {
 }
 
 
-@dataclass
-class RunResult:
-    """The numbers of one finished run."""
+@dataclass(frozen=True)
+class RunResult(RunSpec):
+    """The numbers of one finished run: its :class:`RunSpec` plus its mean metrics."""
 
-    scene: str
-    method: str
-    k: int
-    seed: int
-    trainer_seed: int
-    backend: str
-    mean: dict[str, float]
-    config: dict[str, Any]
+    mean: dict[str, float] = field(default_factory=dict)
+    config: dict[str, Any] = field(default_factory=dict)
 
 
 def collect(results_dir: str | os.PathLike[str]) -> list[RunResult]:

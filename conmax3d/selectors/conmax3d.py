@@ -207,6 +207,7 @@ def select_by_coverage(
     """
     items, n_el = concept_elements(table.frame, labels, table.bitmaps, frames_n)
     pool_total = float(np.unique(np.concatenate([items[i] for i in pool])).size) if pool else 0.0
+    weighted = spread > 0 or sharpness > 0
     groups = None
     if strata > 0 and pool:
         from conmax3d.selectors.uniform import even_windows
@@ -214,7 +215,7 @@ def select_by_coverage(
         groups = -1 - np.arange(frames_n)  # frames outside the pool: a group each
         for g, window in enumerate(even_windows(pool, strata)):
             groups[window] = g
-    if (spread > 0 or sharpness > 0) and pool:
+    if weighted and pool:
         combined, n_all, weights = _combined_objective(
             table, items, n_el, pool_total, spread=spread, sharpness=sharpness
         )
@@ -238,7 +239,7 @@ def select_by_coverage(
         )
         steps = steps + rest
     order = [s.item for s in steps]
-    # Concept-pixel gains along the order (equal to the steps' gains when spread == 0).
+    # Concept-pixel gains along the order (the steps' gains when no extra term is weighted).
     covered = np.zeros(n_el, dtype=bool)
     gains: list[int] = []
     totals: list[int] = []
@@ -248,7 +249,6 @@ def select_by_coverage(
         totals.append((totals[-1] if totals else 0) + gains[-1])
     curve = [t / pool_total for t in totals] if pool_total > 0 else []
     n_pix = int(np.prod(table.bitmaps.shape[1:]))
-    weighted = spread > 0 or sharpness > 0
     news = new_concepts(items, n_pix, order[:k])
     picks = [
         Pick(index=i, gain=g, coverage=c, new_concepts=nc, score=st.gain if weighted else None)

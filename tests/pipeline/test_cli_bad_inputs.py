@@ -30,6 +30,13 @@ def write_images(folder: Path, n: int, size=(96, 64)) -> None:
 FAST = ["--embedder", "color"]
 
 
+def select_fast(capsys, inp: Path, k: int, out: Path, *extra: str) -> tuple[int, str]:
+    """``conmax3d select INP -k K --out OUT --no-report`` with the cheap embedder."""
+    return run(
+        capsys, "select", str(inp), "-k", str(k), "--out", str(out), *extra, "--no-report", *FAST
+    )
+
+
 def test_not_a_folder_or_video(tmp_path, capsys):
     f = tmp_path / "notes.txt"
     f.write_text("hello")
@@ -53,17 +60,7 @@ def test_bad_k(tmp_path, capsys, k):
 def test_k_larger_than_n_selects_all(tree_digest, tmp_path, capsys):
     write_images(tmp_path / "in", 3)
     before = tree_digest(tmp_path / "in")
-    rc, err = run(
-        capsys,
-        "select",
-        str(tmp_path / "in"),
-        "-k",
-        "7",
-        "--out",
-        str(tmp_path / "o"),
-        "--no-report",
-        *FAST,
-    )
+    rc, err = select_fast(capsys, tmp_path / "in", 7, tmp_path / "o")
     assert rc == 0 and "exceeds" in err
     doc = json.loads((tmp_path / "o" / "selection.json").read_text())
     assert doc["k"] == 3 and doc["k_requested"] == 7
@@ -79,18 +76,7 @@ def test_existing_output_is_refused_unless_overwrite(tmp_path, capsys):
     rc, err = run(capsys, "select", str(tmp_path / "in"), "-k", "2", "--out", str(out), *FAST)
     assert rc == 1 and "--overwrite" in err
     assert (out / "keep.txt").read_text() == "precious"
-    rc, _ = run(
-        capsys,
-        "select",
-        str(tmp_path / "in"),
-        "-k",
-        "2",
-        "--out",
-        str(out),
-        "--overwrite",
-        "--no-report",
-        *FAST,
-    )
+    rc, _ = select_fast(capsys, tmp_path / "in", 2, out, "--overwrite")
     assert rc == 0 and (out / "selection.json").exists() and not (out / "keep.txt").exists()
 
 
@@ -107,17 +93,7 @@ def test_unwritable_output(tmp_path, capsys):
 def test_output_inside_input_is_refused(tree_digest, tmp_path, capsys):
     write_images(tmp_path / "in", 3)
     before = tree_digest(tmp_path / "in")
-    rc, err = run(
-        capsys,
-        "select",
-        str(tmp_path / "in"),
-        "-k",
-        "2",
-        "--out",
-        str(tmp_path / "in" / "out"),
-        "--no-report",
-        *FAST,
-    )
+    rc, err = select_fast(capsys, tmp_path / "in", 2, tmp_path / "in" / "out")
     assert rc == 1 and "inside the input" in err
     assert tree_digest(tmp_path / "in") == before
 
@@ -126,31 +102,11 @@ def test_unreadable_images_are_skipped_or_fatal(tree_digest, tmp_path, capsys):
     write_images(tmp_path / "in", 4)
     (tmp_path / "in" / "IMG_9.png").write_bytes(b"\x89PNG\r\n\x1a\n truncated")
     before = tree_digest(tmp_path / "in")
-    rc, err = run(
-        capsys,
-        "select",
-        str(tmp_path / "in"),
-        "-k",
-        "2",
-        "--out",
-        str(tmp_path / "o"),
-        "--no-report",
-        *FAST,
-    )
+    rc, err = select_fast(capsys, tmp_path / "in", 2, tmp_path / "o")
     assert rc == 0 and "IMG_9.png" in err
     doc = json.loads((tmp_path / "o" / "selection.json").read_text())
     assert "IMG_9.png" in doc["input"]["skipped"]
-    rc, err = run(
-        capsys,
-        "select",
-        str(tmp_path / "in"),
-        "-k",
-        "5",
-        "--out",
-        str(tmp_path / "o2"),
-        "--no-report",
-        *FAST,
-    )
+    rc, err = select_fast(capsys, tmp_path / "in", 5, tmp_path / "o2")
     assert rc == 1 and "fewer than k=5" in err
     assert tree_digest(tmp_path / "in") == before
 
@@ -163,9 +119,7 @@ def test_mixed_inputs_grayscale_rgba_16bit(tmp_path, capsys):
     Image.fromarray((rng.random((64, 96, 4)) * 255).astype(np.uint8), "RGBA").save(d / "IMG_4.png")
     Image.fromarray((rng.random((64, 96)) * 65535).astype(np.uint16)).save(d / "IMG_5.png")
     Image.fromarray((rng.random((128, 192, 3)) * 255).astype(np.uint8)).save(d / "IMG_6.jpg")
-    rc, err = run(
-        capsys, "select", str(d), "-k", "3", "--out", str(tmp_path / "o"), "--no-report", *FAST
-    )
+    rc, err = select_fast(capsys, d, 3, tmp_path / "o")
     assert rc == 0, err
     doc = json.loads((tmp_path / "o" / "selection.json").read_text())
     assert doc["input"]["n_frames"] == 6
@@ -184,18 +138,7 @@ def test_demo_and_usage(tmp_path, capsys):
 
 def test_link_symlinks_the_originals(tmp_path, capsys):
     write_images(tmp_path / "in", 3)
-    rc, err = run(
-        capsys,
-        "select",
-        str(tmp_path / "in"),
-        "-k",
-        "2",
-        "--out",
-        str(tmp_path / "o"),
-        "--link",
-        "--no-report",
-        *FAST,
-    )
+    rc, err = select_fast(capsys, tmp_path / "in", 2, tmp_path / "o", "--link")
     assert rc == 0, err
     links = sorted((tmp_path / "o" / "images").iterdir())
     assert len(links) == 2 and all(p.is_symlink() for p in links)
