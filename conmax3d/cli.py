@@ -94,6 +94,12 @@ def _add_select(sub: argparse._SubParsersAction) -> None:
         ("--bitmap-scale", int, None, "coverage bitmaps: the frame downscaled by this (4)"),
         ("--outliers", str, ["discard", "singleton"], "outlier segments: dropped or one each"),
         ("--strata", str, ["none", "order"], "order: one pick per k windows of input order"),
+        (
+            "--first",
+            str,
+            ["coverage", "ends", "seed", "centroid"],
+            "first pick: conmax3d coverage|ends (both ends of the input), fvs seed|centroid",
+        ),
         ("--sharpness", float, None, "weight of the sharpness-weighted pixels (default 0)"),
         ("--spread", float, None, "weight of the appearance-spread term (default 0)"),
     ]
@@ -141,6 +147,7 @@ def _selector_params(a: argparse.Namespace) -> dict[str, Any]:
         "bitmap_scale",
         "outliers",
         "strata",
+        "first",
         "sharpness",
         "spread",
     ):

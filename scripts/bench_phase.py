@@ -29,6 +29,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from conmax3d.bench import oracle  # noqa: E402, F401  (registers the oracle references)
 from conmax3d.bench.config import BenchConfig, holdout_split, selector_name  # noqa: E402
 from conmax3d.bench.proximity import EPS, view_distances  # noqa: E402
 from conmax3d.pipeline.select import select  # noqa: E402

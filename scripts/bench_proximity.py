@@ -25,9 +25,9 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from conmax3d.bench.oracle import camera_k_median  # noqa: E402
 from conmax3d.bench.proximity import (  # noqa: E402
     ProximityModel,
-    camera_k_median,
     fit_proximity_model,
     view_distances,
 )

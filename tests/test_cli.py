@@ -31,9 +31,11 @@ def test_conmax3d_options_reach_the_selector_or_are_refused(tmp_path, capsys):
 
     out = tmp_path / "a"
     args = ["select", "--demo", "-k", "4", "--no-report", "--out", str(out)]
-    assert main([*args, "--strata", "order", "--sharpness", "0.5", "--outliers", "singleton"]) == 0
+    levers = ["--strata", "order", "--sharpness", "0.5", "--outliers", "singleton"]
+    assert main([*args, *levers, "--first", "ends"]) == 0
     params = json.loads((out / "selection.json").read_text())["params"]
     assert params["strata"] == "order" and params["sharpness"] == 0.5
+    assert params["first"] == "ends"
     assert params["outliers"] == "singleton"
     capsys.readouterr()
     bad = ["select", "--demo", "-k", "4", "--out", str(tmp_path / "b"), "--method", "uniform"]

@@ -158,6 +158,7 @@ def run_bench(
         One folder per planned run; finished runs hold ``metrics.json``, failed ones
         ``error.json``.
     """
+    from conmax3d.bench import oracle  # noqa: F401  (registers the oracle references)
     from conmax3d.bench.scenes import build_bench_scene
     from conmax3d.pipeline.outputs import selection_document
     from conmax3d.pipeline.select import select

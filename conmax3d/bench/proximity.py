@@ -9,8 +9,8 @@ module measures that with the poses the benchmark already has (never the selecto
 * :func:`fit_proximity_model`: per scene, ``psnr(view) = a(view) + b * log(d + eps)``, one
   offset per test view (views differ in difficulty) and one slope, by least squares over
   every run; it gives the correlation and the fraction of variance explained;
-* :func:`camera_k_median`: an oracle selection with the true centres (greedy facility
-  location), to compare what pose-aware spacing could gain over uniform sampling.
+* the reference selections that use poses (camera k-median, picks beside the test
+  views) live in :mod:`conmax3d.bench.oracle`.
 
 ``scripts/bench_proximity.py`` applies these to a results folder.
 """
@@ -116,24 +116,3 @@ def fit_proximity_model(rows: Iterable[tuple[int, float, float]]) -> ProximityMo
         corr=corr,
         n=len(data),
     )
-
-
-def camera_k_median(centers: np.ndarray, pool: Sequence[int], k: int) -> list[int]:
-    """Oracle selection: greedy facility location on the true camera centres.
-
-    Minimises the sum over pool frames of the distance to the nearest pick (greedy
-    k-median, the first pick the pool's medoid). It uses poses, so it is a reference
-    point for the benchmark, never a selector.
-    """
-    k = check_int("k", k, low=1)
-    c = np.asarray(centers, dtype=np.float64)[list(pool)]
-    d = np.linalg.norm(c[:, None] - c[None], axis=2)
-    chosen: list[int] = []
-    best = np.full(len(pool), np.inf)
-    for _ in range(min(k, len(pool))):
-        cost = np.minimum(best[:, None], d).sum(axis=0)
-        cost[chosen] = np.inf
-        j = int(np.argmin(cost))
-        chosen.append(j)
-        best = np.minimum(best, d[:, j])
-    return [int(pool[j]) for j in chosen]

@@ -19,7 +19,7 @@ from conmax3d.errors import check_choice, check_float, check_int
 from conmax3d.registry import EMBEDDERS, SEGMENTERS, SELECTORS
 from conmax3d.selectors.base import Pick, SelectContext, SelectionResult
 from conmax3d.selectors.coverage import concept_elements, new_concepts
-from conmax3d.selectors.greedy import farthest_fill, greedy_lazy
+from conmax3d.selectors.greedy import farthest_fill, greedy_after
 
 if TYPE_CHECKING:
     from conmax3d.pipeline.features import SegmentTable
@@ -29,6 +29,7 @@ log = logging.getLogger(__name__)
 
 OUTLIER_RULES = ("discard", "singleton")
 STRATA = ("none", "order")
+FIRST_RULES = ("coverage", "ends")
 
 
 @SELECTORS.register("conmax3d")
@@ -58,6 +59,10 @@ class ConMax3D:
         strata: ``"none"`` (the paper) or ``"order"``: at most one pick in each of ``k``
             consecutive windows of the pool in input (capture) order, a partition-matroid
             constraint on the same objective. It uses the order of the frames, not poses.
+        first: ``"coverage"`` (the paper: the greedy's own first pick, the frame with the
+            most concept pixels) or ``"ends"``: the first and the last pool frames in input
+            order are picked first, then the greedy goes on from them, so that the two ends
+            of the capture path are always in (issue 6: fern lost its end views).
     """
 
     segmenter: str = "felzenszwalb"
@@ -73,6 +78,7 @@ class ConMax3D:
     sharpness: float = 0.0
     outliers: str = "discard"
     strata: str = "none"
+    first: str = "coverage"
     name: str = field(default="conmax3d", init=False)
 
     def __post_init__(self) -> None:
@@ -83,6 +89,7 @@ class ConMax3D:
         check_float("sharpness", self.sharpness, low=0.0)
         check_choice("outliers", self.outliers, OUTLIER_RULES)
         check_choice("strata", self.strata, STRATA)
+        check_choice("first", self.first, FIRST_RULES)
         if self.min_cluster_size is not None:
             check_int("min_cluster_size", self.min_cluster_size, low=2)
         if self.min_samples is not None:
@@ -135,6 +142,7 @@ class ConMax3D:
             spread=self.spread,
             sharpness=self.sharpness,
             strata=k if self.strata == "order" else 0,
+            first=self.first,
         )
         timings["select"] = time.perf_counter() - t0
         result.method = self.name
@@ -183,6 +191,7 @@ def select_by_coverage(
     spread: float = 0.0,
     sharpness: float = 0.0,
     strata: int = 0,
+    first: str = "coverage",
 ) -> tuple[SelectionResult, list[int]]:
     """Greedy concept-pixel coverage over ``pool``, then the fill rule if needed.
 
@@ -201,6 +210,7 @@ def select_by_coverage(
             same way.
         strata: When > 0, at most one pick in each of ``strata`` consecutive windows of
             the pool (partition-matroid greedy); 0: unconstrained.
+        first: ``"coverage"`` or ``"ends"`` (see :class:`ConMax3D`).
 
     Returns:
         The result and the full greedy order (until nothing is left to gain).
@@ -215,29 +225,20 @@ def select_by_coverage(
         groups = -1 - np.arange(frames_n)  # frames outside the pool: a group each
         for g, window in enumerate(even_windows(pool, strata)):
             groups[window] = g
+    objective, n_obj, weights = items, n_el, None
     if weighted and pool:
-        combined, n_all, weights = _combined_objective(
+        objective, n_obj, weights = _combined_objective(
             table, items, n_el, pool_total, spread=spread, sharpness=sharpness
         )
-        steps = greedy_lazy(
-            combined, n_all, len(pool), weights=weights, candidates=pool, groups=groups
-        )
-    else:
-        steps = greedy_lazy(items, n_el, len(pool), candidates=pool, groups=groups)
+    seeds = list(dict.fromkeys([pool[0], pool[-1]]))[:k] if first == "ends" and pool else []
+    steps = greedy_after(
+        objective, n_obj, len(pool), seeds, weights=weights, candidates=pool, groups=groups
+    )
     if groups is not None and len(steps) >= min(strata, len(pool)):
         # Past the k constrained picks, the curve goes on with the unconstrained greedy
         # on what is left, so the report's coverage-versus-budget curve covers every k.
-        covered0 = np.zeros(n_el, dtype=bool)
-        for st in steps:
-            covered0[items[st.item]] = True
-        taken = {st.item for st in steps}
-        rest = greedy_lazy(
-            [a[~covered0[a]] for a in items],
-            n_el,
-            len(pool),
-            candidates=[i for i in pool if i not in taken],
-        )
-        steps = steps + rest
+        taken = [st.item for st in steps]
+        steps += greedy_after(items, n_el, len(pool), taken, candidates=pool)[len(taken) :]
     order = [s.item for s in steps]
     # Concept-pixel gains along the order (the steps' gains when no extra term is weighted).
     covered = np.zeros(n_el, dtype=bool)

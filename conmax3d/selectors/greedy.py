@@ -145,6 +145,53 @@ def greedy_lazy(
     return steps
 
 
+def greedy_after(
+    items: Sequence[np.ndarray],
+    n_elements: int,
+    k: int,
+    forced: Sequence[int],
+    *,
+    weights: np.ndarray | None = None,
+    candidates: Sequence[int] | None = None,
+    groups: Sequence[int] | np.ndarray | None = None,
+) -> list[GreedyStep]:
+    """:func:`greedy_lazy` after the picks ``forced``, which are taken first, in order.
+
+    The forced steps carry their marginal gains; the greedy then runs on what they left
+    uncovered, over the candidates outside their groups, up to ``k`` picks in all.
+    """
+    if not forced:
+        return greedy_lazy(
+            items, n_elements, k, weights=weights, candidates=candidates, groups=groups
+        )
+    arrs, w = _prepare(items, n_elements, weights)
+    g = _groups(len(arrs), groups)
+    covered = np.zeros(n_elements, dtype=bool)
+    steps: list[GreedyStep] = []
+    total = 0.0
+    for item in forced[:k]:
+        a = arrs[item]
+        gain = float(w[a[~covered[a]]].sum())
+        covered[a] = True
+        total += gain
+        steps.append(GreedyStep(int(item), gain, total))
+    used = {int(g[i]) for i in forced} if g is not None else set()
+    rest = [
+        i
+        for i in _candidates(len(arrs), candidates)
+        if i not in set(forced) and (g is None or int(g[i]) not in used)
+    ]
+    more = greedy_lazy(
+        [a[~covered[a]] for a in arrs],
+        n_elements,
+        k - len(steps),
+        weights=w,
+        candidates=rest,
+        groups=g,
+    )
+    return steps + [GreedyStep(st.item, st.gain, st.total + total) for st in more]
+
+
 def coverage_total(
     items: Sequence[np.ndarray],
     n_elements: int,

@@ -11,7 +11,6 @@ import pytest
 from conmax3d.bench.harness import run_bench
 from conmax3d.bench.proximity import (
     camera_extent,
-    camera_k_median,
     fit_proximity_model,
     view_distances,
 )
@@ -48,13 +47,6 @@ def test_fit_recovers_a_planted_model():
     assert m.r2 > 0.99 and m.corr < -0.99 and m.n == 120
     pred = m.predict([0, 16], np.array([0.1, 0.1]))
     assert pred[1] - pred[0] == pytest.approx(10.0, abs=0.2)
-
-
-def test_camera_k_median_spreads_along_a_line():
-    c = line(21)
-    picks = camera_k_median(c, list(range(21)), 2)
-    assert picks[0] == 10  # the medoid first
-    assert sorted(camera_k_median(c, list(range(21)), 3)) == [3, 10, 17]
 
 
 @pytest.mark.skipif(importlib.util.find_spec("skimage") is None, reason="needs scikit-image")

@@ -8,6 +8,7 @@ import pytest
 from conmax3d.selectors.greedy import (
     coverage_total,
     farthest_fill,
+    greedy_after,
     greedy_lazy,
     greedy_naive,
 )
@@ -133,3 +134,33 @@ def test_grouped_greedy_is_half_of_the_constrained_optimum(seed):
     feasible = itertools.product(*np.split(np.arange(8), 4))
     best = max(coverage_total(items, 20, list(c)) for c in feasible)
     assert got >= 0.5 * best
+
+
+def test_greedy_after_exact_small_case():
+    items = [np.array([0, 1, 2]), np.array([2, 3]), np.array([3, 4, 5, 6]), np.array([0])]
+    steps = greedy_after(items, 7, 3, [1])
+    # Forced 1 (gain 2), then 2 gains {4, 5, 6} and 0 gains {0, 1}.
+    assert [(s.item, s.gain, s.total) for s in steps] == [(1, 2, 2), (2, 3, 5), (0, 2, 7)]
+    assert greedy_after(items, 7, 3, []) == greedy_lazy(items, 7, 3)
+    assert [s.item for s in greedy_after(items, 7, 1, [3, 1])] == [3]  # k caps the forced
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_greedy_after_is_the_naive_greedy_on_the_residual(seed):
+    rng = np.random.default_rng(200 + seed)
+    items = random_instance(rng, 12, 40, 0.2)
+    w = rng.random(40)
+    groups = rng.integers(0, 6, 12) if seed % 2 else None
+    forced = [int(i) for i in rng.choice(12, 2, replace=False)]
+    steps = greedy_after(items, 40, 5, forced, weights=w, groups=groups)
+    assert [s.item for s in steps[:2]] == forced
+    covered = np.zeros(40, dtype=bool)
+    for f in forced:
+        covered[items[f]] = True
+    used = set() if groups is None else {int(groups[f]) for f in forced}
+    cands = [i for i in range(12) if i not in forced and (groups is None or groups[i] not in used)]
+    residual = [a[~covered[a]] for a in items]
+    ref = greedy_naive(residual, 40, 3, weights=w, candidates=cands, groups=groups)
+    assert [s.item for s in steps[2:]] == [s.item for s in ref]
+    assert [s.gain for s in steps[2:]] == pytest.approx([s.gain for s in ref])
+    assert steps[-1].total == pytest.approx(coverage_total(items, 40, [s.item for s in steps], w))

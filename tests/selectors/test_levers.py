@@ -94,9 +94,39 @@ def test_sharpness_objective_is_greedy_on_the_combined_coverage(seed):
     assert ref == [s.item for s in greedy_lazy(comb, n_el + n_q, k, weights=w)]
 
 
+@pytest.mark.parametrize("seed", range(6))
+def test_first_ends_forces_both_ends_then_greedy_on_the_rest(seed):
+    rng = np.random.default_rng(70 + seed)
+    n, k = 14, 5
+    t, labels = random_table(rng, n)
+    pool = [i for i in range(n) if i % 4]  # 1 .. 13
+    res, order = select_by_coverage(t, labels, frames_n=n, k=k, pool=pool, first="ends")
+    picked = [p.index for p in res.picks if not p.filled]
+    assert picked[:2] == [1, 13]
+    # Reference: the naive greedy with the two ends' elements already covered.
+    items, n_el = concept_elements(t.frame, labels, t.bitmaps, n)
+    covered = np.zeros(n_el, dtype=bool)
+    covered[np.concatenate([items[1], items[13]])] = True
+    rest = [a[~covered[a]] for a in items]
+    ref = [s.item for s in greedy_naive(rest, n_el, k - 2, candidates=pool[1:-1])]
+    assert picked[2:] == ref
+    # Gains are marginal concept pixels: they add up to the covered total.
+    union = np.unique(np.concatenate([items[i] for i in picked])).size
+    assert sum(p.gain for p in res.picks) == union
+    assert order[: len(picked)] == picked
+    # k = 1 takes the first end only; strata keep one pick per window with the ends in.
+    one, _ = select_by_coverage(t, labels, frames_n=n, k=1, pool=pool, first="ends")
+    assert one.indices == [1]
+    st, _ = select_by_coverage(t, labels, frames_n=n, k=3, pool=pool, first="ends", strata=3)
+    hit = [sum(i in w for i in st.indices) for w in even_windows(pool, 3)]
+    assert st.indices[:2] == [1, 13] and hit == [1, 1, 1]
+
+
 def test_lever_parameters_are_validated():
     with pytest.raises(UsageError, match="strata"):
         ConMax3D(strata="time")
+    with pytest.raises(UsageError, match="first"):
+        ConMax3D(first="seed")
     with pytest.raises(UsageError, match="outliers"):
         ConMax3D(outliers="keep")
     with pytest.raises(UsageError, match="sharpness"):
