@@ -26,7 +26,7 @@ from conmax3d.bench.proximity import EPS, view_distances
 from conmax3d.errors import InputError, check_int
 from conmax3d.registry import SELECTORS
 from conmax3d.selectors.base import Pick, SelectContext, SelectionResult
-from conmax3d.selectors.fvs import NO_POSES_MESSAGE
+from conmax3d.selectors.fvs import camera_centers
 
 if TYPE_CHECKING:
     from conmax3d.sources.base import FrameSet
@@ -100,12 +100,6 @@ def held_out_greedy(
     return chosen, scores
 
 
-def _centers(frames: FrameSet, name: str) -> np.ndarray:
-    if frames.cameras is None:
-        raise InputError(NO_POSES_MESSAGE.replace("fvs", name, 1))
-    return np.asarray(frames.cameras.centers, dtype=np.float64)
-
-
 @SELECTORS.register("oracle-kmedian")
 @dataclass
 class KMedianOracle:
@@ -115,7 +109,7 @@ class KMedianOracle:
 
     def select(self, frames: FrameSet, k: int, ctx: SelectContext) -> SelectionResult:
         k = check_int("k", k, low=1)
-        centers = _centers(frames, self.name)
+        centers = camera_centers(frames, self.name)
         t0 = time.perf_counter()
         pool = ctx.pool_indices(len(frames))
         order = camera_k_median(centers, pool, k) if pool else []
@@ -145,7 +139,7 @@ class HeldOutOracle:
 
     def select(self, frames: FrameSet, k: int, ctx: SelectContext) -> SelectionResult:
         k = check_int("k", k, low=1)
-        centers = _centers(frames, self.name)
+        centers = camera_centers(frames, self.name)
         pool = ctx.pool_indices(len(frames))
         in_pool = set(pool)
         test = [i for i in range(len(frames)) if i not in in_pool]

@@ -230,6 +230,7 @@ def select_by_coverage(
         objective, n_obj, weights = _combined_objective(
             table, items, n_el, pool_total, spread=spread, sharpness=sharpness
         )
+    # With a budget of 1, only the first end is forced; the greedy order goes on from it.
     seeds = list(dict.fromkeys([pool[0], pool[-1]]))[:k] if first == "ends" and pool else []
     steps = greedy_after(
         objective, n_obj, len(pool), seeds, weights=weights, candidates=pool, groups=groups

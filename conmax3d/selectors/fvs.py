@@ -24,11 +24,23 @@ from conmax3d.selectors.base import Pick, SelectContext, SelectionResult
 if TYPE_CHECKING:
     from conmax3d.sources.base import FrameSet
 
-#: The one message shown when a pose-free input reaches FVS.
-NO_POSES_MESSAGE = (
-    "fvs needs camera poses: use an LLFF scene (poses_bounds.npy), a COLMAP project "
-    "(sparse/0) or a nerfstudio folder (transforms.json)"
-)
+
+def no_poses_message(name: str) -> str:
+    """The one message shown when a pose-free input reaches a selector that needs poses."""
+    return (
+        f"{name} needs camera poses: use an LLFF scene (poses_bounds.npy), a COLMAP project "
+        "(sparse/0) or a nerfstudio folder (transforms.json)"
+    )
+
+
+NO_POSES_MESSAGE = no_poses_message("fvs")
+
+
+def camera_centers(frames: FrameSet, name: str) -> np.ndarray:
+    """``(N, 3)`` camera centres of ``frames``; an :class:`InputError` naming ``name`` if none."""
+    if frames.cameras is None:
+        raise InputError(no_poses_message(name))
+    return np.asarray(frames.cameras.centers, dtype=np.float64)
 
 
 def farthest_view_sampling(
@@ -86,11 +98,9 @@ class FVSSelector:
     def select(self, frames: FrameSet, k: int, ctx: SelectContext) -> SelectionResult:
         """Pick ``min(k, len(pool))`` frames; ``Pick.score`` is the max-min distance."""
         k = check_int("k", k, low=1)
-        if frames.cameras is None:
-            raise InputError(NO_POSES_MESSAGE)
+        centers = camera_centers(frames, self.name)
         t0 = time.perf_counter()
         pool = ctx.pool_indices(len(frames))
-        centers = np.asarray(frames.cameras.centers, dtype=np.float64)
         if not pool:
             order: list[int] = []
             dists: list[float] = []

@@ -175,11 +175,12 @@ def greedy_after(
         covered[a] = True
         total += gain
         steps.append(GreedyStep(int(item), gain, total))
-    used = {int(g[i]) for i in forced} if g is not None else set()
+    taken = set(forced)
+    used = {int(g[i]) for i in taken} if g is not None else set()
     rest = [
         i
         for i in _candidates(len(arrs), candidates)
-        if i not in set(forced) and (g is None or int(g[i]) not in used)
+        if i not in taken and (g is None or int(g[i]) not in used)
     ]
     more = greedy_lazy(
         [a[~covered[a]] for a in arrs],
