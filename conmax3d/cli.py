@@ -174,8 +174,8 @@ def _summary(sel: Any, out: Path) -> str:
 
 
 def cmd_select(a: argparse.Namespace) -> int:
+    from conmax3d.outputs.write import check_output_folder
     from conmax3d.pipeline import select
-    from conmax3d.pipeline.outputs import check_output_folder
 
     if a.demo == bool(a.input):
         raise UsageError("give either an INPUT or --demo")
@@ -246,16 +246,16 @@ def cmd_list(a: argparse.Namespace) -> int:
 
 
 def cmd_bench(a: argparse.Namespace) -> int:
-    from conmax3d.bench import harness
+    from conmax3d.bench.harness import run as harness
 
     if a.config == "summarize":
         if not a.results:
             raise UsageError("usage: conmax3d bench summarize RESULTS_DIR")
-        from conmax3d.bench.summarize import summarize
+        from conmax3d.bench.harness.summarize import summarize
 
         print(summarize(Path(a.results)))
         return 0
-    from conmax3d.bench.summarize import summarize
+    from conmax3d.bench.harness.summarize import summarize
 
     cfg = harness.BenchConfig.load(Path(a.config))
     if a.data_dir:

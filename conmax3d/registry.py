@@ -80,7 +80,7 @@ class Registry(Generic[T]):
 
 # Imported here (not in the subpackages) so that there is exactly one place to look.
 SOURCES: Registry[Any] = Registry("frame source", "conmax3d.sources")
-SEGMENTERS: Registry[Any] = Registry("segmenter", "conmax3d.segmenters")
-EMBEDDERS: Registry[Any] = Registry("embedder", "conmax3d.embedders")
+SEGMENTERS: Registry[Any] = Registry("segmenter", "conmax3d.features.segmenters")
+EMBEDDERS: Registry[Any] = Registry("embedder", "conmax3d.features.embedders")
 SELECTORS: Registry[Any] = Registry("selector", "conmax3d.selectors")
-BACKENDS: Registry[Any] = Registry("reconstruction backend", "conmax3d.bench.backends")
+BACKENDS: Registry[Any] = Registry("reconstruction backend", "conmax3d.bench.splat.backends")

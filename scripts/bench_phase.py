@@ -10,7 +10,7 @@ to N / 8 puts its picks next to those test views by construction; with the grid 
 phase it may not. For every phase (0 .. every-1) this script re-runs the selectors on that
 phase's pool (selection only, no training) and measures the mean log distance from each
 test camera to its two nearest picks; the slope fitted on the results folder
-(:mod:`conmax3d.bench.proximity`) turns the difference to uniform into predicted dB. It
+(:mod:`conmax3d.bench.harness.proximity`) turns the difference to uniform into predicted dB. It
 prints the phase-0 prediction (the benchmark's protocol) next to the mean over phases.
 Variants ``name@label`` take their parameters from the results folder's runs.
 """
@@ -29,9 +29,9 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from conmax3d.bench import oracle  # noqa: E402, F401  (registers the oracle references)
-from conmax3d.bench.config import BenchConfig, holdout_split, selector_name  # noqa: E402
-from conmax3d.bench.proximity import EPS, view_distances  # noqa: E402
+from conmax3d.bench.harness import oracle  # noqa: E402, F401  (registers the oracle references)
+from conmax3d.bench.harness.config import BenchConfig, holdout_split, selector_name  # noqa: E402
+from conmax3d.bench.harness.proximity import EPS, view_distances  # noqa: E402
 from conmax3d.pipeline.select import select  # noqa: E402
 from conmax3d.sources import open_source  # noqa: E402
 

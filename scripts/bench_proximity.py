@@ -6,7 +6,7 @@ Usage::
 
 For every scene of the results folder it fits ``psnr(view) = a(view) + b * log(d)``, where
 ``d`` is the mean distance from the test camera to its ``n`` nearest training cameras
-(:mod:`conmax3d.bench.proximity`), and prints the within-view correlation, the variance
+(:mod:`conmax3d.bench.harness.proximity`), and prints the within-view correlation, the variance
 explained, the measured and predicted mean PSNR of every (method, k), and what the model
 predicts for two pose-aware references: uniform sampling and an oracle k-median on the true
 camera centres. Poses come from the scenes themselves; the selectors never saw them.
@@ -25,8 +25,8 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from conmax3d.bench.oracle import camera_k_median  # noqa: E402
-from conmax3d.bench.proximity import (  # noqa: E402
+from conmax3d.bench.harness.oracle import camera_k_median  # noqa: E402
+from conmax3d.bench.harness.proximity import (  # noqa: E402
     ProximityModel,
     fit_proximity_model,
     view_distances,

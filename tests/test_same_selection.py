@@ -38,7 +38,7 @@ def run_case(scene: str, method: str, cache_dir: Path) -> list[int]:
     from conmax3d.sources.synthetic import default_demo_dir
 
     if method.startswith("oracle-"):
-        import conmax3d.bench.oracle
+        import conmax3d.bench.harness.oracle
     if scene == "demo":
         source = default_demo_dir(cache_dir)
     else:

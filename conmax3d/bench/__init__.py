@@ -11,7 +11,7 @@ Importing this package loads no torch; the backends are built through
 ``conmax3d.registry.BACKENDS``.
 """
 
-from conmax3d.bench.base import Backend, ReconScene, Reconstruction, TrainContext
-from conmax3d.bench.config import BenchConfig
+from conmax3d.bench.harness.config import BenchConfig
+from conmax3d.bench.splat.base import Backend, ReconScene, Reconstruction, TrainContext
 
 __all__ = ["Backend", "BenchConfig", "ReconScene", "Reconstruction", "TrainContext"]

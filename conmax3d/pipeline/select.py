@@ -57,7 +57,7 @@ class Selection:
 
     def to_dict(self) -> dict[str, Any]:
         """The selection.json document (docs/selection-schema.md)."""
-        from conmax3d.pipeline.outputs import selection_document
+        from conmax3d.outputs.write import selection_document
 
         return selection_document(self)
 
@@ -65,7 +65,7 @@ class Selection:
         self, out: str | os.PathLike[str], *, link: bool = False, overwrite: bool = False
     ) -> Path:
         """Write selection.json, images/, image_list.txt and format extras into ``out``."""
-        from conmax3d.pipeline.outputs import write_selection
+        from conmax3d.outputs.write import write_selection
 
         return write_selection(self, Path(out), link=link, overwrite=overwrite)
 

@@ -15,14 +15,14 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from conmax3d.concepts.hdbscan import REDUCTIONS, cluster_concepts
+from conmax3d.coverage.coverage import concept_elements, new_concepts
 from conmax3d.errors import check_choice, check_float, check_int
 from conmax3d.registry import EMBEDDERS, SEGMENTERS, SELECTORS
 from conmax3d.selectors.base import Pick, SelectContext, SelectionResult
-from conmax3d.selectors.coverage import concept_elements, new_concepts
 from conmax3d.selectors.greedy import farthest_fill, greedy_after
 
 if TYPE_CHECKING:
-    from conmax3d.pipeline.features import SegmentTable
+    from conmax3d.features.segments import SegmentTable
     from conmax3d.sources.base import FrameSet
 
 log = logging.getLogger(__name__)
@@ -51,9 +51,9 @@ class ConMax3D:
             concepts and no giant cluster (docs/benchmarks.md, "Concept defaults").
         bitmap_scale: P(i, c) bitmaps are the frame downscaled by this factor.
         spread: Weight of the pose-free appearance-representation term
-            (:mod:`conmax3d.selectors.spread`); 0, the default, is the paper's objective.
+            (:mod:`conmax3d.coverage.spread`); 0, the default, is the paper's objective.
         sharpness: Weight of the sharpness refinement of concept pixels
-            (:mod:`conmax3d.selectors.quality`); 0 is the paper's objective.
+            (:mod:`conmax3d.coverage.quality`); 0 is the paper's objective.
         outliers: What happens to HDBSCAN's outlier segments: ``"discard"`` (the paper)
             or ``"singleton"`` (each becomes a concept of its own).
         strata: ``"none"`` (the paper) or ``"order"``: at most one pick in each of ``k``
@@ -104,7 +104,7 @@ class ConMax3D:
         return p
 
     def select(self, frames: FrameSet, k: int, ctx: SelectContext) -> SelectionResult:
-        from conmax3d.pipeline.features import compute_segments
+        from conmax3d.features.segments import compute_segments
 
         k = check_int("k", k, low=1)
         segmenter = SEGMENTERS.create(self.segmenter, **self.segmenter_params)
@@ -298,7 +298,7 @@ def _combined_objective(
     sizes = [n_el]
     weights = [np.full(n_el, 1.0 / max(pool_total, 1.0))]
     if sharpness > 0:
-        from conmax3d.selectors.quality import (
+        from conmax3d.coverage.quality import (
             SHARPNESS_QUANTILES,
             local_sharpness,
             quality_elements,
@@ -312,7 +312,7 @@ def _combined_objective(
         sizes.append(n_q)
         weights.append(np.full(n_q, sharpness / max(pool_total * n_lv, 1.0)))
     if spread > 0:
-        from conmax3d.selectors.spread import appearance_descriptors, representation_elements
+        from conmax3d.coverage.spread import appearance_descriptors, representation_elements
 
         rep, n_rep = representation_elements(appearance_descriptors(table.thumbs))
         parts.append(rep)

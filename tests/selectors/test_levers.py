@@ -3,13 +3,13 @@
 import numpy as np
 import pytest
 
+from conmax3d.coverage.coverage import concept_elements
+from conmax3d.coverage.quality import local_sharpness, quality_elements, sharpness_levels
 from conmax3d.errors import UsageError
 from conmax3d.selectors.conmax3d import ConMax3D, select_by_coverage, singleton_outliers
-from conmax3d.selectors.coverage import concept_elements
 from conmax3d.selectors.greedy import coverage_total, greedy_lazy, greedy_naive
-from conmax3d.selectors.quality import local_sharpness, quality_elements, sharpness_levels
 from conmax3d.selectors.uniform import even_windows
-from tests.selectors.test_coverage import table
+from tests.coverage.test_coverage import table
 
 
 def test_singleton_outliers_exact():

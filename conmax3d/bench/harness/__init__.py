@@ -1,0 +1,1 @@
+"""The ``conmax3d bench`` command: configs, scenes, runs, oracles and summaries."""

@@ -1,0 +1,327 @@
+"""The benchmark harness: select frames, train a reconstruction, score held-out views.
+
+:func:`run_bench` runs every (scene, method, k, seed, trainer seed) combination of a
+:class:`BenchConfig` with one backend and writes one folder per run::
+
+    RESULTS/<scene>/<method>/k<k>/s<seed>t<trainer_seed>_<backend>/
+        config.json     the run (scene, method, k, seeds, backend params, scene info)
+        selection.json  the selection (docs/selection-schema.md) plus "test_indices"
+        metrics.json    PSNR / SSIM / LPIPS per test view and their mean (written last)
+        timings.json    seconds: selection stages, scene, train, render, metrics
+        renders/<name>.png   the test renders
+        error.json      instead of metrics.json, when the selection or training failed
+
+A run whose ``metrics.json`` exists and whose settings (``config.json["settings"]``) equal
+the current ones is skipped unless ``overwrite``, so an interrupted benchmark resumes where
+it stopped.
+
+Protocols:
+    * ``holdout`` (default, LLFF convention): the test views are every ``holdout_every``-th
+      frame by sorted name (positions 0, 8, 16, ...), the same for every method; selectors
+      pick from the remaining frames (``SelectContext.pool``).
+    * ``complement`` (the ConMax3D paper's): selectors pick from all frames and the test
+      views are all frames not selected.
+
+``seeds`` apply to the methods in ``seeded_methods`` (random); the other methods are
+deterministic and run with the first seed only. ``trainer_seeds`` apply to every method,
+so the spread between two trainings of the same selection is measured too.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import os
+import tempfile
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from conmax3d.bench.harness.config import (  # noqa: F401  (re-exported: the harness's API)
+    PROTOCOLS,
+    SYNTHETIC_PREFIX,
+    BenchConfig,
+    RunSpec,
+    holdout_split,
+    plan_runs,
+    resolve_scene,
+    scene_name,
+    selector_name,
+)
+from conmax3d.bench.splat.base import Backend, TrainContext
+from conmax3d.errors import ConMax3DError, InputError, UsageError
+from conmax3d.progress import ProgressCallback, no_progress
+
+if TYPE_CHECKING:
+    from conmax3d.bench.harness.scenes import BenchScene
+
+log = logging.getLogger(__name__)
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, Path):
+        return str(x)
+    return x
+
+
+def _write_json(path: Path, data: Any) -> None:
+    """Write atomically: a crash never leaves a half-written file under ``path``."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    with os.fdopen(fd, "w") as f:
+        json.dump(_jsonable(data), f, indent=2, allow_nan=True)
+    os.replace(tmp, path)
+
+
+def _save_png(path: Path, img: np.ndarray) -> None:
+    from PIL import Image
+
+    arr = (np.clip(np.asarray(img, dtype=np.float32), 0, 1) * 255 + 0.5).astype(np.uint8)
+    Image.fromarray(arr).save(path)
+
+
+def run_settings(config: BenchConfig, backend: Backend, method: str) -> dict[str, Any]:
+    """What a finished run's results depend on besides its RunSpec (compared on resume)."""
+    params = backend.params()
+    settings = _jsonable(
+        {
+            "protocol": config.protocol,
+            "holdout_every": config.holdout_every if config.protocol == "holdout" else None,
+            "long_side": config.long_side,
+            "select_long_side": config.select_long_side,
+            "source_params": config.source_params,
+            "iterations": params.get("iterations", config.iterations),
+            "backend_params": params,
+            "method_params": config.method_params.get(method, {}),
+            "lpips": list(config.lpips),
+            "points": config.points,
+            "max_points": config.max_points,
+        }
+    )
+    if config.protocol == "holdout" and config.holdout_offset:
+        # Only when set, so that runs recorded before the option existed stay valid.
+        settings["holdout_offset"] = config.holdout_offset
+    return settings
+
+
+def _is_done(folder: Path, settings: dict[str, Any]) -> bool:
+    """A run is done when its metrics.json exists and its settings equal ``settings``."""
+    if not (folder / "metrics.json").is_file():
+        return False
+    try:
+        old = json.loads((folder / "config.json").read_text()).get("settings")
+    except (OSError, ValueError):
+        return False
+    # Compare through JSON so that tuples and lists, ints and floats agree.
+    if json.loads(json.dumps(old)) != json.loads(json.dumps(settings)):
+        log.warning("%s: finished with other settings; running it again", folder)
+        return False
+    return True
+
+
+def run_bench(
+    config: BenchConfig,
+    results_dir: str | os.PathLike[str],
+    *,
+    overwrite: bool = False,
+    progress: ProgressCallback | None = None,
+    backend: Backend | None = None,
+) -> list[Path]:
+    """Run the benchmark and return the folders of every planned run, in plan order.
+
+    A run is skipped when its ``metrics.json`` exists and was made with the same settings
+    (resolution, iterations, backend and selector parameters...; see :func:`run_settings`);
+    a run made with other settings is run again. A run whose selection or training fails
+    with a :class:`~conmax3d.errors.ConMax3DError` (bad input, SfM failure...) gets an
+    ``error.json`` instead of ``metrics.json`` and the benchmark goes on; it is retried on
+    the next call. Other exceptions are bugs and propagate.
+
+    Args:
+        config: What to run.
+        results_dir: Output root (created).
+        overwrite: Re-run every run, finished or not.
+        progress: Callback; stage "bench" counts runs, inner stages are passed through.
+        backend: An already built backend to use instead of creating ``config.backend``
+            from the registry (its ``name`` must equal ``config.backend``).
+
+    Returns:
+        One folder per planned run; finished runs hold ``metrics.json``, failed ones
+        ``error.json``.
+    """
+    from conmax3d.bench.harness import oracle  # noqa: F401  (registers the oracle references)
+    from conmax3d.bench.harness.scenes import build_bench_scene
+    from conmax3d.outputs.write import selection_document
+    from conmax3d.pipeline.select import select
+    from conmax3d.registry import BACKENDS, SELECTORS
+    from conmax3d.sources import open_source
+
+    cb = progress or no_progress
+    root = Path(results_dir)
+    root.mkdir(parents=True, exist_ok=True)
+    _write_json(root / "bench.json", config.to_dict())
+    for m in config.methods:
+        SELECTORS.get(selector_name(m))  # fail before any work on an unknown name
+    if backend is None:
+        backend = BACKENDS.create(config.backend, **config.resolved_backend_params())
+    elif backend.name != config.backend:
+        raise UsageError(f"backend {backend.name!r} given for config.backend={config.backend!r}")
+    runs = plan_runs(config)
+    settings = {m: run_settings(config, backend, m) for m in config.methods}
+    todo = [r for r in runs if overwrite or not _is_done(r.folder(root), settings[r.method])]
+    log.info("benchmark: %d runs, %d to do", len(runs), len(todo))
+    done = 0
+    cb("bench", 0, len(todo))
+    for scene in config.scenes:
+        pending = [r for r in todo if r.scene == scene_name(scene)]
+        if not pending:
+            continue
+        path = resolve_scene(scene, config.data_dir, root)
+        frames = open_source(path, long_side=config.select_long_side, **config.source_params)
+        if frames.cameras is None:
+            raise InputError(f"{path}: the scene has no camera poses; cannot benchmark")
+        pool, test = (
+            holdout_split(frames.names, config.holdout_every, config.holdout_offset)
+            if config.protocol == "holdout"
+            else (None, None)
+        )
+        groups: dict[tuple[str, int, int], list[RunSpec]] = {}
+        for r in pending:
+            groups.setdefault((r.method, r.k, r.seed), []).append(r)
+        for (method, k, seed), group in groups.items():
+            try:
+                sel = select(
+                    frames,
+                    k,
+                    method=selector_name(method),
+                    params=config.method_params.get(method),
+                    seed=seed,
+                    pool=pool,
+                    cache_dir=config.cache_dir,
+                    progress=cb,
+                )
+                chosen = set(sel.indices)
+                test_idx = (
+                    test if test is not None else [i for i in range(len(frames)) if i not in chosen]
+                )
+                t0 = time.perf_counter()
+                bscene = build_bench_scene(
+                    frames,
+                    sel.indices,
+                    test_idx,
+                    long_side=config.long_side,
+                    points=config.points,
+                    max_points=config.max_points,
+                )
+                t_scene = time.perf_counter() - t0
+            except ConMax3DError as exc:
+                for r in group:
+                    _record_error(r.folder(root), "select", exc)
+                done += len(group)
+                cb("bench", done, len(todo))
+                continue
+            sel_doc = selection_document(sel)
+            sel_doc["test_indices"] = list(test_idx)
+            sel_doc["test_names"] = bscene.test_names
+            for r in group:
+                ctx = TrainContext(seed=r.trainer_seed, progress=cb, threads=config.threads)
+                try:
+                    _run_one(
+                        r,
+                        root,
+                        config,
+                        backend,
+                        bscene,
+                        sel_doc,
+                        sel.timings,
+                        t_scene,
+                        ctx,
+                        settings[method],
+                    )
+                except ConMax3DError as exc:
+                    _record_error(r.folder(root), "train", exc)
+                done += 1
+                cb("bench", done, len(todo))
+    return [r.folder(root) for r in runs]
+
+
+def _record_error(folder: Path, stage: str, exc: Exception) -> None:
+    log.error("%s: %s failed: %s", folder, stage, exc)
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "metrics.json").unlink(missing_ok=True)
+    _write_json(
+        folder / "error.json", {"stage": stage, "type": type(exc).__name__, "message": str(exc)}
+    )
+
+
+def _run_one(
+    run: RunSpec,
+    root: Path,
+    config: BenchConfig,
+    backend: Backend,
+    bscene: BenchScene,
+    sel_doc: dict[str, Any],
+    sel_timings: dict[str, float],
+    t_scene: float,
+    ctx: TrainContext,
+    settings: dict[str, Any],
+) -> None:
+    from conmax3d.bench.metrics.image import evaluate
+
+    out = run.folder(root)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "metrics.json").unlink(missing_ok=True)
+    (out / "error.json").unlink(missing_ok=True)
+    log.info("run %s", out.relative_to(root))
+    t0 = time.perf_counter()
+    rec = backend.fit_render(bscene.recon, ctx)
+    t_fit = time.perf_counter() - t0
+    renders = np.asarray(rec.renders, dtype=np.float32)
+    expected = bscene.test_images.shape
+    if renders.shape != expected:
+        raise RuntimeError(
+            f"backend {run.backend!r} returned renders of shape "
+            f"{renders.shape}, expected {expected}"
+        )
+    t0 = time.perf_counter()
+    metrics = evaluate(
+        renders, bscene.test_images, lpips_nets=config.lpips, names=bscene.test_names
+    )
+    t_metrics = time.perf_counter() - t0
+    for row, idx in zip(metrics["per_view"], bscene.test_indices, strict=True):
+        row["index"] = idx
+    if config.save_renders:
+        rdir = out / "renders"
+        rdir.mkdir(exist_ok=True)
+        for name, img in zip(bscene.test_names, renders, strict=True):
+            _save_png(rdir / f"{Path(name).stem}.png", img)
+    run_cfg = {
+        **dataclasses.asdict(run),
+        **settings,
+        "settings": settings,
+        "scene_info": bscene.info,
+        "n_train": len(bscene.train_indices),
+        "n_test": len(bscene.test_indices),
+    }
+    _write_json(out / "config.json", run_cfg)
+    _write_json(out / "selection.json", sel_doc)
+    timings = {
+        "select": dict(sel_timings),
+        "scene": t_scene,
+        "fit_render": t_fit,
+        **{f"backend_{k}": v for k, v in rec.timings.items()},
+        "metrics": t_metrics,
+    }
+    _write_json(out / "timings.json", timings)
+    metrics["stats"] = dict(rec.stats)
+    metrics["run"] = dataclasses.asdict(run)
+    _write_json(out / "metrics.json", metrics)

@@ -1,0 +1,283 @@
+"""Build a :class:`ReconScene` (training frames + test cameras) from a posed FrameSet.
+
+The frames are decoded at the training resolution (long side ``long_side``), the
+intrinsics are scaled to it, and the initial points come from the COLMAP sparse model
+next to the frames (``frames.colmap_dir/points3D.bin``) when it is present and agrees with
+the cameras: the points are projected into the training cameras and used only when most
+land inside the image in front of the camera (LLFF's poses are written from the same COLMAP
+model, so they share its world frame; a source that recentred the poses would not).
+Otherwise the backend initialises randomly inside the frustums between ``near_far``.
+
+``points3D.bin`` is read with a small reader of COLMAP's documented binary format because
+the LLFF scenes ship it without ``images.bin``, which ``pycolmap.Reconstruction`` needs.
+"""
+
+from __future__ import annotations
+
+import logging
+import struct
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from conmax3d.bench.splat.base import ReconScene
+from conmax3d.errors import InputError, check_choice, check_float, check_int
+from conmax3d.sources.base import FrameSet, working_size
+
+log = logging.getLogger(__name__)
+
+#: Ways to initialise the points: "auto" (COLMAP if it agrees with the cameras, else
+#: random), "colmap" (required), "random" (always random).
+POINT_MODES = ("auto", "colmap", "random")
+
+
+@dataclass
+class BenchScene:
+    """A reconstruction scene plus what evaluation needs.
+
+    Attributes:
+        recon: The backend's input.
+        test_images: ``uint8 (m, H, W, 3)`` ground truth at the training resolution.
+        train_indices: Frame indices of the training frames (order of ``recon``).
+        test_indices: Frame indices of the test views.
+        test_names: Names of the test frames.
+        info: How the scene was built (``size``, ``points`` source, ``points_in_view``).
+    """
+
+    recon: ReconScene
+    test_images: np.ndarray
+    train_indices: list[int]
+    test_indices: list[int]
+    test_names: list[str]
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+def read_points3d_bin(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Read a COLMAP ``points3D.bin``.
+
+    Layout (little endian): ``uint64 n``, then per point ``uint64 id, 3 x float64 xyz,
+    3 x uint8 rgb, float64 error, uint64 track_length, track_length x (int32 image_id,
+    int32 point2D_idx)``.
+
+    Returns:
+        ``xyz float64 (P, 3)``, ``rgb uint8 (P, 3)``, ``error float64 (P,)``.
+    """
+    data = Path(path).read_bytes()
+    if len(data) < 8:
+        raise InputError(f"{path}: not a COLMAP points3D.bin (file too short)")
+    (n,) = struct.unpack_from("<Q", data, 0)
+    head = struct.Struct("<Q3d3BdQ")
+    xyz = np.empty((n, 3), dtype=np.float64)
+    rgb = np.empty((n, 3), dtype=np.uint8)
+    err = np.empty(n, dtype=np.float64)
+    off = 8
+    try:
+        for i in range(n):
+            _, x, y, z, r, g, b, e, track = head.unpack_from(data, off)
+            xyz[i] = (x, y, z)
+            rgb[i] = (r, g, b)
+            err[i] = e
+            off += head.size + 8 * track
+    except struct.error:
+        raise InputError(f"{path}: truncated COLMAP points3D.bin") from None
+    if off != len(data):
+        raise InputError(f"{path}: {len(data) - off} trailing bytes after {n} points")
+    return xyz, rgb, err
+
+
+def points_in_view(
+    points: np.ndarray, c2w: np.ndarray, K: np.ndarray, size: tuple[int, int]
+) -> np.ndarray:
+    """Fraction of ``points`` that each camera sees (positive depth, inside the image).
+
+    Args:
+        points: ``(P, 3)`` world points.
+        c2w: ``(n, 4, 4)`` OpenCV camera-to-world.
+        K: ``(n, 3, 3)`` intrinsics at ``size``.
+        size: ``(W, H)``.
+
+    Returns:
+        ``(n,)`` fractions in ``[0, 1]``.
+    """
+    w, h = size
+    out = np.zeros(len(c2w))
+    for i in range(len(c2w)):
+        w2c = np.linalg.inv(c2w[i])
+        cam = points @ w2c[:3, :3].T + w2c[:3, 3]
+        z = cam[:, 2]
+        front = z > 1e-9
+        uv = cam[front] @ K[i].T
+        uv = uv[:, :2] / uv[:, 2:3]
+        inside = (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
+        out[i] = inside.sum() / max(len(points), 1)
+    return out
+
+
+def _load_resized(frames: FrameSet, indices: Sequence[int], size: tuple[int, int]) -> np.ndarray:
+    imgs = [frames.loader(frames.records[i].path, size) for i in indices]
+    arr = np.stack(imgs) if imgs else np.zeros((0, size[1], size[0], 3), dtype=np.uint8)
+    if arr.shape[1:] != (size[1], size[0], 3):
+        raise InputError(f"frame loader returned {arr.shape[1:]}, expected {(size[1], size[0], 3)}")
+    return arr.astype(np.uint8, copy=False)
+
+
+def _scaled_K(K: np.ndarray, src: tuple[int, int], dst: tuple[int, int]) -> np.ndarray:
+    out = np.array(K, dtype=np.float64, copy=True)
+    sx, sy = dst[0] / src[0], dst[1] / src[1]
+    out[..., 0, :] *= sx
+    out[..., 1, :] *= sy
+    return out
+
+
+def build_bench_scene(
+    frames: FrameSet,
+    train: Sequence[int],
+    test: Sequence[int],
+    *,
+    long_side: int | None = 126,
+    points: str = "auto",
+    min_in_view: float = 0.5,
+    max_points: int | None = None,
+    seed: int = 0,
+) -> BenchScene:
+    """Assemble the training and test data of one benchmark run.
+
+    Args:
+        frames: A frame set with cameras (``frames.cameras``).
+        train: Indices of the training frames (the selection).
+        test: Indices of the test views.
+        long_side: Training resolution's long side (None: the frames' working size).
+        points: One of :data:`POINT_MODES`.
+        min_in_view: "auto" uses the COLMAP points when the median training camera sees at
+            least this fraction of them.
+        max_points: Keep at most this many points (a seeded random subset); None: all.
+        seed: Seed of that subset.
+
+    Returns:
+        The scene; ``info["points"]`` says "colmap" or "random" and why.
+
+    Raises:
+        InputError: The frames have no cameras, or ``points="colmap"`` cannot be honoured.
+    """
+    check_choice("points", points, POINT_MODES)
+    check_float("min_in_view", min_in_view, low=0.0, high=1.0)
+    if long_side is not None:
+        check_int("long_side", long_side, low=16)
+    if max_points is not None:
+        check_int("max_points", max_points, low=1)
+    if frames.cameras is None:
+        raise InputError(f"{frames.root}: the frames have no camera poses; cannot benchmark")
+    n = len(frames)
+    train_idx, test_idx = [int(i) for i in train], [int(i) for i in test]
+    for i in (*train_idx, *test_idx):
+        if not 0 <= i < n:
+            raise ValueError(f"frame index {i} outside [0, {n})")
+    if not train_idx:
+        raise ValueError("no training frames")
+    size = working_size(frames.width, frames.height, long_side)
+    cams = frames.cameras
+    K = _scaled_K(cams.K, frames.size, size)
+    c2w = np.asarray(cams.c2w, dtype=np.float64)
+    info: dict[str, Any] = {"size": list(size), "points": "random"}
+
+    pts = cols = None
+    if points != "random":
+        pts, cols, why = _colmap_points(frames, c2w[train_idx], K[train_idx], size, min_in_view)
+        info.update(why)
+        if pts is None and points == "colmap":
+            raise InputError(f"{frames.root}: cannot use COLMAP points: {why['points_reason']}")
+        if pts is not None:
+            info["points"] = "colmap"
+            if max_points is not None and len(pts) > max_points and cols is not None:
+                keep = np.sort(
+                    np.random.default_rng(seed).choice(len(pts), max_points, replace=False)
+                )
+                pts, cols = pts[keep], cols[keep]
+            info["n_points"] = len(pts)
+
+    near_far = None
+    if cams.near_far is not None:
+        nf = np.asarray(cams.near_far, dtype=np.float64)
+        near_far = np.array([nf[:, 0].min(), nf[:, 1].max()])
+    elif pts is not None:
+        depths = np.concatenate([(pts - c2w[i, :3, 3]) @ c2w[i, :3, 2] for i in train_idx])
+        depths = depths[depths > 0]
+        if depths.size:
+            near_far = np.array([np.percentile(depths, 1), np.percentile(depths, 99)])
+    if near_far is None:
+        near_far = _near_far_from_axes(c2w[train_idx])
+        if near_far is not None:
+            info["near_far_source"] = "optical axes (heuristic)"
+    if near_far is not None:
+        info["near_far"] = [float(v) for v in near_far]
+
+    recon = ReconScene(
+        train_images=_load_resized(frames, train_idx, size),
+        train_c2w=c2w[train_idx],
+        train_K=K[train_idx],
+        test_c2w=c2w[test_idx],
+        test_K=K[test_idx],
+        points=pts,
+        colors=cols,
+        near_far=near_far,
+    )
+    return BenchScene(
+        recon=recon,
+        test_images=_load_resized(frames, test_idx, size),
+        train_indices=train_idx,
+        test_indices=test_idx,
+        test_names=[frames.records[i].name for i in test_idx],
+        info=info,
+    )
+
+
+def _near_far_from_axes(c2w: np.ndarray) -> np.ndarray | None:
+    """Bounds around the point the optical axes converge to (inward-facing captures).
+
+    The least-squares closest point to every axis is the looked-at centre; with distance
+    ``d`` from the cameras to it, the bounds are ``[0.1 d, 3 d]``. None when the axes are
+    (nearly) parallel, as in forward-facing captures, or the point lies behind the cameras.
+    """
+    if len(c2w) < 2:
+        return None
+    centers, dirs = c2w[:, :3, 3], c2w[:, :3, 2]
+    A = np.zeros((3, 3))
+    b = np.zeros(3)
+    for c, d in zip(centers, dirs, strict=True):
+        P = np.eye(3) - np.outer(d, d)
+        A += P
+        b += P @ c
+    if np.linalg.cond(A) > 1e6:
+        return None
+    target = np.linalg.solve(A, b)
+    depth = np.einsum("ij,ij->i", target - centers, dirs)
+    if np.median(depth) <= 0:
+        return None
+    d = float(np.median(depth))
+    return np.array([0.1 * d, 3.0 * d])
+
+
+def _colmap_points(
+    frames: FrameSet, c2w: np.ndarray, K: np.ndarray, size: tuple[int, int], min_in_view: float
+) -> tuple[np.ndarray | None, np.ndarray | None, dict[str, Any]]:
+    if frames.colmap_dir is None:
+        return None, None, {"points_reason": "no COLMAP model"}
+    path = Path(frames.colmap_dir) / "points3D.bin"
+    if not path.is_file():
+        return None, None, {"points_reason": f"no {path.name} in {frames.colmap_dir}"}
+    xyz, rgb, _ = read_points3d_bin(path)
+    if len(xyz) == 0:
+        return None, None, {"points_reason": "points3D.bin holds no points"}
+    frac = float(np.median(points_in_view(xyz, c2w, K, size)))
+    why: dict[str, Any] = {"points_in_view": frac, "points_file": str(path)}
+    if frac < min_in_view:
+        why["points_reason"] = (
+            f"only {frac:.0%} of the COLMAP points project into the median training camera "
+            "(different world frame?)"
+        )
+        log.warning("%s: %s; using random initialisation", frames.root, why["points_reason"])
+        return None, None, why
+    return xyz, rgb.astype(np.float64) / 255.0, why

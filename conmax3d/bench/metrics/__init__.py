@@ -1,0 +1,1 @@
+"""Image-quality metrics of held-out renders: PSNR, SSIM and offline LPIPS."""

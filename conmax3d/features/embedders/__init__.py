@@ -1,0 +1,18 @@
+"""Embedders: (image, masks) -> one unit vector per mask (efficientnet, color).
+
+Importing this package registers the built-in embedders in
+:data:`conmax3d.registry.EMBEDDERS`; torch and scikit-image are only imported when an
+embedder runs.
+"""
+
+from conmax3d.features.embedders.base import Embedder, l2_normalize
+from conmax3d.features.embedders.color import ColorEmbedder
+from conmax3d.features.embedders.efficientnet import EfficientNetEmbedder, load_efficientnet_lite0
+
+__all__ = [
+    "ColorEmbedder",
+    "EfficientNetEmbedder",
+    "Embedder",
+    "l2_normalize",
+    "load_efficientnet_lite0",
+]

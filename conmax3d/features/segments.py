@@ -1,0 +1,201 @@
+"""Per-frame work of ConMax3D: segment every frame, embed every segment, cache both.
+
+Frames are processed one at a time (decode, segment, embed), so memory stays bounded by
+one frame's masks; what is kept for the whole set are the segments' embeddings, areas,
+boxes and their masks downsampled to the coverage-bitmap resolution.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from conmax3d.cache import Cache, cached
+from conmax3d.features.embedders.base import Embedder
+from conmax3d.features.segmenters.base import Segmenter
+from conmax3d.progress import ProgressCallback, no_progress
+from conmax3d.sources.base import FrameSet
+
+CACHE_VERSION = 1
+
+
+@dataclass
+class SegmentTable:
+    """All segments of a frame set.
+
+    Attributes:
+        frame: ``int32 (S,)`` frame index of each segment.
+        area: ``int32 (S,)`` pixels at the working resolution.
+        bbox: ``int32 (S, 4)`` x0, y0, x1, y1 (exclusive).
+        bitmaps: ``bool (S, h, w)`` masks at the bitmap resolution.
+        embeddings: ``float32 (S, D)`` unit vectors.
+        thumbs: ``uint8 (N, h, w, 3)`` frames at the bitmap resolution.
+        timings: Seconds spent decoding, segmenting and embedding (cache hits cost ~0).
+    """
+
+    frame: np.ndarray
+    area: np.ndarray
+    bbox: np.ndarray
+    bitmaps: np.ndarray
+    embeddings: np.ndarray
+    thumbs: np.ndarray
+    timings: dict[str, float] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return int(self.frame.shape[0])
+
+
+def bitmap_size(size: tuple[int, int], scale: int) -> tuple[int, int]:
+    """Bitmap ``(h, w)`` for a working size ``(W, H)`` downscaled by ``scale``."""
+    w, h = size
+    return max(1, h // scale), max(1, w // scale)
+
+
+def downsample_masks(masks: np.ndarray, hw: tuple[int, int]) -> np.ndarray:
+    """Area-downsample boolean masks ``(n, H, W)`` to ``(n, h, w)`` (cell on if >= half covered).
+
+    The working image is cropped to a multiple of the cell size first, so at most
+    ``scale - 1`` border rows and columns are ignored.
+    """
+    n, big_h, big_w = masks.shape
+    h, w = hw
+    sy, sx = big_h // h, big_w // w
+    cropped = masks[:, : h * sy, : w * sx].reshape(n, h, sy, w, sx)
+    return cropped.mean(axis=(2, 4)) >= 0.5
+
+
+def downsample_image(image: np.ndarray, hw: tuple[int, int]) -> np.ndarray:
+    """Block-average an ``(H, W, 3)`` image to ``(h, w, 3)`` (same grid as the bitmaps)."""
+    big_h, big_w = image.shape[:2]
+    h, w = hw
+    sy, sx = big_h // h, big_w // w
+    blocks = image[: h * sy, : w * sx].reshape(h, sy, w, sx, 3).astype(np.float32)
+    return np.round(blocks.mean(axis=(1, 3))).astype(np.uint8)
+
+
+def _mask_boxes(masks: np.ndarray) -> np.ndarray:
+    boxes = np.zeros((masks.shape[0], 4), dtype=np.int32)
+    for j, m in enumerate(masks):
+        ys, xs = np.nonzero(m.any(1))[0], np.nonzero(m.any(0))[0]
+        if ys.size:
+            boxes[j] = (xs[0], ys[0], xs[-1] + 1, ys[-1] + 1)
+    return boxes
+
+
+class _LazyFrame:
+    """Decodes frame ``i`` on first use only, so that cache hits decode nothing."""
+
+    def __init__(self, frames: FrameSet, index: int, timings: dict[str, float]) -> None:
+        self.frames, self.index, self.timings = frames, index, timings
+        self._image: np.ndarray | None = None
+
+    def get(self) -> np.ndarray:
+        if self._image is None:
+            t0 = time.perf_counter()
+            self._image = self.frames.load(self.index)
+            self.timings["decode"] += time.perf_counter() - t0
+        return self._image
+
+
+def _frame_segments(
+    frames: FrameSet,
+    i: int,
+    segmenter: Segmenter,
+    embedder: Embedder,
+    hw: tuple[int, int],
+    seg_key: dict[str, Any],
+    emb_key: dict[str, Any],
+    cache: Cache | None,
+    t: dict[str, float],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Masks ``(n, H, W)``, thumbnail and embeddings of frame ``i``, through the cache."""
+    h = frames.content_hash(i)
+    image = _LazyFrame(frames, i, t)
+
+    def run_segment() -> dict[str, np.ndarray]:
+        img = image.get()
+        t0 = time.perf_counter()
+        masks = segmenter.segment(img)
+        t["segment"] += time.perf_counter() - t0
+        return {
+            "packed": np.packbits(masks.reshape(masks.shape[0], -1), axis=1),
+            "shape": np.array(masks.shape, dtype=np.int64),
+            "thumb": downsample_image(img, hw),
+        }
+
+    seg = cached(cache, "masks", {**seg_key, "frame": h}, run_segment)
+    shape = tuple(int(v) for v in seg["shape"])
+    masks = np.unpackbits(seg["packed"], axis=1, count=shape[1] * shape[2]).astype(bool)
+    masks = masks.reshape(shape)
+    thumb = seg["thumb"] if seg["thumb"].shape[:2] == hw else downsample_image(image.get(), hw)
+
+    def run_embed() -> dict[str, np.ndarray]:
+        img = image.get()
+        t0 = time.perf_counter()
+        emb = embedder.embed(img, masks) if masks.shape[0] else np.zeros((0, 1), np.float32)
+        t["embed"] += time.perf_counter() - t0
+        return {"embeddings": np.asarray(emb, dtype=np.float32)}
+
+    emb = cached(cache, "embeddings", {**emb_key, "frame": h}, run_embed)["embeddings"]
+    return masks, thumb, emb
+
+
+def compute_segments(
+    frames: FrameSet,
+    segmenter: Segmenter,
+    embedder: Embedder,
+    *,
+    bitmap_scale: int = 4,
+    cache: Cache | None = None,
+    progress: ProgressCallback = no_progress,
+) -> SegmentTable:
+    """Segment and embed every frame, reusing cached masks and embeddings.
+
+    The masks' cache key is the frame's content hash, the working size and the
+    segmenter's parameters; the embeddings' key adds the embedder's parameters. So a
+    new ``k``, ``min_cluster_size`` or bitmap scale recomputes neither.
+    """
+    hw = bitmap_size(frames.size, bitmap_scale)
+    seg_key: dict[str, Any] = {
+        "v": CACHE_VERSION,
+        "size": list(frames.size),
+        "segmenter": segmenter.params(),
+    }
+    emb_key = {**seg_key, "embedder": embedder.params()}
+    t = {"decode": 0.0, "segment": 0.0, "embed": 0.0}
+    parts: dict[str, list[np.ndarray]] = {
+        k: [] for k in ("frame", "area", "bbox", "bitmaps", "embeddings")
+    }
+    thumbs = np.zeros((len(frames), *hw, 3), dtype=np.uint8)
+    n = len(frames)
+    for stage in ("decode", "segment", "embed"):
+        progress(stage, 0, n)
+    for i in range(n):
+        masks, thumbs[i], emb = _frame_segments(
+            frames, i, segmenter, embedder, hw, seg_key, emb_key, cache, t
+        )
+        if masks.shape[0]:
+            parts["frame"].append(np.full(masks.shape[0], i, dtype=np.int32))
+            parts["area"].append(masks.reshape(masks.shape[0], -1).sum(1).astype(np.int32))
+            parts["bbox"].append(_mask_boxes(masks))
+            parts["bitmaps"].append(downsample_masks(masks, hw))
+            parts["embeddings"].append(emb)
+        for stage in ("decode", "segment", "embed"):
+            progress(stage, i + 1, n)
+
+    def cat(name: str, empty: np.ndarray) -> np.ndarray:
+        return np.concatenate(parts[name]) if parts[name] else empty
+
+    dims = parts["embeddings"][0].shape[1] if parts["embeddings"] else 1
+    return SegmentTable(
+        frame=cat("frame", np.zeros(0, np.int32)),
+        area=cat("area", np.zeros(0, np.int32)),
+        bbox=cat("bbox", np.zeros((0, 4), np.int32)),
+        bitmaps=cat("bitmaps", np.zeros((0, *hw), bool)),
+        embeddings=cat("embeddings", np.zeros((0, dims), np.float32)),
+        thumbs=thumbs,
+        timings=t,
+    )

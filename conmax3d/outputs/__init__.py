@@ -1,0 +1,1 @@
+"""Outputs: the selection.json document and the folder a selection is written to."""
