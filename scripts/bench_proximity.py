@@ -31,7 +31,7 @@ from conmax3d.bench.harness.proximity import (  # noqa: E402
     fit_proximity_model,
     view_distances,
 )
-from conmax3d.selectors.uniform import evenly_spaced  # noqa: E402
+from conmax3d.selectors.windows import evenly_spaced  # noqa: E402
 from conmax3d.sources import open_source  # noqa: E402
 
 

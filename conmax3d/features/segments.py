@@ -15,6 +15,7 @@ import numpy as np
 
 from conmax3d.cache import Cache, cached
 from conmax3d.features.embedders.base import Embedder
+from conmax3d.features.masks import mask_boxes
 from conmax3d.features.segmenters.base import Segmenter
 from conmax3d.progress import ProgressCallback, no_progress
 from conmax3d.sources.base import FrameSet
@@ -74,15 +75,6 @@ def downsample_image(image: np.ndarray, hw: tuple[int, int]) -> np.ndarray:
     sy, sx = big_h // h, big_w // w
     blocks = image[: h * sy, : w * sx].reshape(h, sy, w, sx, 3).astype(np.float32)
     return np.round(blocks.mean(axis=(1, 3))).astype(np.uint8)
-
-
-def _mask_boxes(masks: np.ndarray) -> np.ndarray:
-    boxes = np.zeros((masks.shape[0], 4), dtype=np.int32)
-    for j, m in enumerate(masks):
-        ys, xs = np.nonzero(m.any(1))[0], np.nonzero(m.any(0))[0]
-        if ys.size:
-            boxes[j] = (xs[0], ys[0], xs[-1] + 1, ys[-1] + 1)
-    return boxes
 
 
 class _LazyFrame:
@@ -180,7 +172,7 @@ def compute_segments(
         if masks.shape[0]:
             parts["frame"].append(np.full(masks.shape[0], i, dtype=np.int32))
             parts["area"].append(masks.reshape(masks.shape[0], -1).sum(1).astype(np.int32))
-            parts["bbox"].append(_mask_boxes(masks))
+            parts["bbox"].append(mask_boxes(masks).astype(np.int32))
             parts["bitmaps"].append(downsample_masks(masks, hw))
             parts["embeddings"].append(emb)
         for stage in ("decode", "segment", "embed"):

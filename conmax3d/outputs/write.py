@@ -22,20 +22,19 @@ from conmax3d._version import __version__
 from conmax3d.errors import InputError
 
 if TYPE_CHECKING:
-    from conmax3d.pipeline.select import Selection
+    from conmax3d.outputs.selection import Selection
 
 SCHEMA_VERSION = 1
 
 
-def _jsonable(x: Any) -> Any:
+def jsonable(x: Any) -> Any:
+    """``x`` with numpy scalars and arrays, paths and tuples turned into JSON types."""
     if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
+        return {str(k): jsonable(v) for k, v in x.items()}
     if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.integer):
-        return int(x)
-    if isinstance(x, np.floating):
-        return float(x)
+        return [jsonable(v) for v in x]
+    if isinstance(x, np.generic):
+        return x.item()
     if isinstance(x, np.ndarray):
         return x.tolist()
     if isinstance(x, Path):
@@ -78,7 +77,7 @@ def selection_document(sel: Selection) -> dict[str, Any]:
             }
         )
     method = sel.result.method
-    return _jsonable(
+    return jsonable(
         {
             "schema_version": SCHEMA_VERSION,
             "conmax3d_version": __version__,

@@ -5,15 +5,15 @@ from __future__ import annotations
 import logging
 import os
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from conmax3d.cache import Cache, default_cache_dir
 from conmax3d.errors import InputError, check_int
+from conmax3d.outputs.selection import Selection
 from conmax3d.progress import ProgressCallback, no_progress
 from conmax3d.registry import SELECTORS
-from conmax3d.selectors.base import SelectContext, SelectionResult
+from conmax3d.selectors.base import SelectContext
 from conmax3d.sources.base import FrameSet
 
 log = logging.getLogger(__name__)
@@ -21,53 +21,6 @@ log = logging.getLogger(__name__)
 #: Frames sampled from a video when no sampling option is given: enough for any k a
 #: reconstruction uses, while a long 60 fps clip stays minutes, not hours, of work.
 DEFAULT_VIDEO_FRAMES = 300
-
-
-@dataclass
-class Selection:
-    """A finished selection: the frames it was made from and the selector's result.
-
-    Attributes:
-        frames: The frame set (all input frames).
-        result: What the selector returned.
-        k_requested: The budget as asked (``len(result.picks)`` may be smaller).
-        seed: The seed used.
-        pool: Candidate indices, or None for all.
-        timings: Seconds per stage, including opening the source, and ``total``.
-        warnings: Messages for the user (source and selector).
-    """
-
-    frames: FrameSet
-    result: SelectionResult
-    k_requested: int
-    seed: int = 0
-    pool: list[int] | None = None
-    timings: dict[str, float] = field(default_factory=dict)
-    warnings: list[str] = field(default_factory=list)
-
-    @property
-    def indices(self) -> list[int]:
-        """Selected frame indices in pick order."""
-        return self.result.indices
-
-    @property
-    def names(self) -> list[str]:
-        """Selected frame names in pick order."""
-        return [self.frames.records[i].name for i in self.indices]
-
-    def to_dict(self) -> dict[str, Any]:
-        """The selection.json document (docs/selection-schema.md)."""
-        from conmax3d.outputs.write import selection_document
-
-        return selection_document(self)
-
-    def save(
-        self, out: str | os.PathLike[str], *, link: bool = False, overwrite: bool = False
-    ) -> Path:
-        """Write selection.json, images/, image_list.txt and format extras into ``out``."""
-        from conmax3d.outputs.write import write_selection
-
-        return write_selection(self, Path(out), link=link, overwrite=overwrite)
 
 
 def select(

@@ -220,7 +220,7 @@ def select_by_coverage(
     weighted = spread > 0 or sharpness > 0
     groups = None
     if strata > 0 and pool:
-        from conmax3d.selectors.uniform import even_windows
+        from conmax3d.selectors.windows import even_windows
 
         groups = -1 - np.arange(frames_n)  # frames outside the pool: a group each
         for g, window in enumerate(even_windows(pool, strata)):

@@ -17,30 +17,16 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from conmax3d.errors import InputError, check_choice, check_int
+from conmax3d.errors import check_choice, check_int
 from conmax3d.registry import SELECTORS
 from conmax3d.selectors.base import Pick, SelectContext, SelectionResult
+from conmax3d.selectors.cameras import camera_centers, no_poses_message
 
 if TYPE_CHECKING:
     from conmax3d.sources.base import FrameSet
 
 
-def no_poses_message(name: str) -> str:
-    """The one message shown when a pose-free input reaches a selector that needs poses."""
-    return (
-        f"{name} needs camera poses: use an LLFF scene (poses_bounds.npy), a COLMAP project "
-        "(sparse/0) or a nerfstudio folder (transforms.json)"
-    )
-
-
 NO_POSES_MESSAGE = no_poses_message("fvs")
-
-
-def camera_centers(frames: FrameSet, name: str) -> np.ndarray:
-    """``(N, 3)`` camera centres of ``frames``; an :class:`InputError` naming ``name`` if none."""
-    if frames.cameras is None:
-        raise InputError(no_poses_message(name))
-    return np.asarray(frames.cameras.centers, dtype=np.float64)
 
 
 def farthest_view_sampling(

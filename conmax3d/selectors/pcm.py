@@ -16,7 +16,7 @@ this project's CPU-only environment.
 
 Frames SfM could not register see no points (``stats["unregistered"]`` lists them, with a
 warning). When every remaining gain is 0 before ``k`` picks, the rest are filled with
-evenly spaced frames (:func:`conmax3d.selectors.uniform.evenly_spaced`) over the remaining
+evenly spaced frames (:func:`conmax3d.selectors.windows.evenly_spaced`) over the remaining
 pool frames in input order, marked ``Pick.filled``. ``SelectionResult.curve`` is the covered
 fraction after each greedy pick, run until nothing is left to gain.
 """
@@ -45,7 +45,7 @@ from conmax3d.selectors.sfm import (
     sfm_workspace_key,
     workspace_for,
 )
-from conmax3d.selectors.uniform import evenly_spaced
+from conmax3d.selectors.windows import evenly_spaced
 
 if TYPE_CHECKING:
     from conmax3d.sources.base import FrameSet

@@ -20,7 +20,7 @@ from conmax3d.errors import check_int
 from conmax3d.progress import track
 from conmax3d.registry import SELECTORS
 from conmax3d.selectors.base import Pick, SelectContext, SelectionResult
-from conmax3d.selectors.uniform import even_windows
+from conmax3d.selectors.windows import even_windows
 
 if TYPE_CHECKING:
     from conmax3d.sources.base import FrameSet

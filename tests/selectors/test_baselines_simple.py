@@ -14,7 +14,7 @@ from conmax3d.selectors.base import SelectContext, Selector
 from conmax3d.selectors.fvs import NO_POSES_MESSAGE, farthest_view_sampling
 from conmax3d.selectors.sharpness import laplacian_variance
 from conmax3d.selectors.thumbnail import most_typical, rgb_histogram
-from conmax3d.selectors.uniform import even_windows, evenly_spaced
+from conmax3d.selectors.windows import even_windows, evenly_spaced
 from conmax3d.sources.base import Cameras, FrameRecord, FrameSet
 from conmax3d.sources.imageio import read_rgb
 

@@ -8,7 +8,7 @@ from conmax3d.coverage.quality import local_sharpness, quality_elements, sharpne
 from conmax3d.errors import UsageError
 from conmax3d.selectors.conmax3d import ConMax3D, select_by_coverage, singleton_outliers
 from conmax3d.selectors.greedy import coverage_total, greedy_lazy, greedy_naive
-from conmax3d.selectors.uniform import even_windows
+from conmax3d.selectors.windows import even_windows
 from tests.coverage.test_coverage import table
 
 

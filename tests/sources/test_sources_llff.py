@@ -8,7 +8,7 @@ import pytest
 from conmax3d.errors import InputError
 from conmax3d.sources import open_source
 from conmax3d.sources.llff import llff_to_opencv, open_llff
-from conmax3d.sources.scene import read_points3d
+from conmax3d.sources.points3d import read_points3d_bin
 
 
 def _depths_and_pixels(frames, pts):
@@ -54,7 +54,7 @@ def test_fern(tree_digest, shared_data):
     assert sv[2] < 0.35 * sv[1]
 
     # The sparse points are in front of every camera and mostly project inside the images.
-    pts = read_points3d(scene / "sparse" / "0")
+    pts, _, _ = read_points3d_bin(scene / "sparse" / "0" / "points3D.bin")
     depth, uv = _depths_and_pixels(fs, pts)
     med_depth, _ = _depths_and_pixels(fs, np.median(pts, axis=0)[None])
     assert np.all(med_depth > 0)

@@ -26,7 +26,7 @@ from conmax3d.bench.harness.proximity import EPS, view_distances
 from conmax3d.errors import InputError, check_int
 from conmax3d.registry import SELECTORS
 from conmax3d.selectors.base import Pick, SelectContext, SelectionResult
-from conmax3d.selectors.fvs import camera_centers
+from conmax3d.selectors.cameras import camera_centers
 
 if TYPE_CHECKING:
     from conmax3d.sources.base import FrameSet

@@ -53,6 +53,7 @@ from conmax3d.bench.harness.config import (  # noqa: F401  (re-exported: the har
 )
 from conmax3d.bench.splat.base import Backend, TrainContext
 from conmax3d.errors import ConMax3DError, InputError, UsageError
+from conmax3d.outputs.write import jsonable
 from conmax3d.progress import ProgressCallback, no_progress
 
 if TYPE_CHECKING:
@@ -61,25 +62,11 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.generic):
-        return x.item()
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    if isinstance(x, Path):
-        return str(x)
-    return x
-
-
 def _write_json(path: Path, data: Any) -> None:
     """Write atomically: a crash never leaves a half-written file under ``path``."""
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
     with os.fdopen(fd, "w") as f:
-        json.dump(_jsonable(data), f, indent=2, allow_nan=True)
+        json.dump(jsonable(data), f, indent=2, allow_nan=True)
     os.replace(tmp, path)
 
 
@@ -93,7 +80,7 @@ def _save_png(path: Path, img: np.ndarray) -> None:
 def run_settings(config: BenchConfig, backend: Backend, method: str) -> dict[str, Any]:
     """What a finished run's results depend on besides its RunSpec (compared on resume)."""
     params = backend.params()
-    settings = _jsonable(
+    settings = jsonable(
         {
             "protocol": config.protocol,
             "holdout_every": config.holdout_every if config.protocol == "holdout" else None,
