@@ -7,13 +7,15 @@ the budget travels in :class:`SelectContext`; a selector ignores what it does no
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from conmax3d.errors import check_int
 from conmax3d.progress import ProgressCallback, no_progress
 
 if TYPE_CHECKING:
@@ -104,6 +106,56 @@ class SelectionResult:
     @property
     def indices(self) -> list[int]:
         return [p.index for p in self.picks]
+
+
+@dataclass
+class Choice:
+    """What a selector's choosing step returns to :func:`run_selector`.
+
+    Attributes:
+        picks: The picks, in pick order.
+        params: Parameters for selection.json.
+        stats: Summary numbers besides ``pool_size``.
+        artifacts: Arrays for the report.
+        timings: Seconds of named stages inside the step; the rest counts as ``select``.
+    """
+
+    picks: list[Pick]
+    params: dict[str, Any] = field(default_factory=dict)
+    stats: dict[str, Any] = field(default_factory=dict)
+    artifacts: dict[str, np.ndarray] = field(default_factory=dict)
+    timings: dict[str, float] = field(default_factory=dict)
+
+
+def run_selector(
+    name: str,
+    frames: FrameSet,
+    k: int,
+    ctx: SelectContext,
+    choose: Callable[[list[int], int], Choice],
+) -> SelectionResult:
+    """The selector skeleton: check ``k``, resolve the pool, time ``choose``, build the result.
+
+    Args:
+        name: The selector's registered name.
+        frames: The frame set.
+        k: The budget (an integer >= 1).
+        ctx: The context; its pool is resolved against ``frames``.
+        choose: ``(pool, k) -> Choice``, the selector's own step.
+    """
+    k = check_int("k", k, low=1)
+    t0 = time.perf_counter()
+    pool = ctx.pool_indices(len(frames))
+    c = choose(pool, k)
+    total = time.perf_counter() - t0
+    return SelectionResult(
+        method=name,
+        picks=c.picks,
+        params=c.params,
+        stats={"pool_size": len(pool), **c.stats},
+        timings={**c.timings, "select": total - sum(c.timings.values())},
+        artifacts=c.artifacts,
+    )
 
 
 @runtime_checkable

@@ -10,7 +10,6 @@ the pool's camera centres, which makes the selection independent of the seed.
 
 from __future__ import annotations
 
-import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -19,7 +18,7 @@ import numpy as np
 
 from conmax3d.errors import check_choice, check_int
 from conmax3d.registry import SELECTORS
-from conmax3d.selectors.base import Pick, SelectContext, SelectionResult
+from conmax3d.selectors.base import Choice, Pick, SelectContext, SelectionResult, run_selector
 from conmax3d.selectors.cameras import camera_centers, no_poses_message
 
 if TYPE_CHECKING:
@@ -83,27 +82,26 @@ class FVSSelector:
 
     def select(self, frames: FrameSet, k: int, ctx: SelectContext) -> SelectionResult:
         """Pick ``min(k, len(pool))`` frames; ``Pick.score`` is the max-min distance."""
-        k = check_int("k", k, low=1)
+        check_int("k", k, low=1)
         centers = camera_centers(frames, self.name)
-        t0 = time.perf_counter()
-        pool = ctx.pool_indices(len(frames))
-        if not pool:
-            order: list[int] = []
-            dists: list[float] = []
-        else:
-            if self.first == "seed":
-                start = pool[int(ctx.rng().integers(len(pool)))]
+
+        def choose(pool: list[int], k: int) -> Choice:
+            if not pool:
+                order: list[int] = []
+                dists: list[float] = []
             else:
-                c = centers[pool]
-                start = pool[int(np.argmin(np.linalg.norm(c - c.mean(axis=0), axis=1)))]
-            order, dists = farthest_view_sampling(centers, k, start, pool)
-        picks = [Pick(index=i, score=d) for i, d in zip(order, dists, strict=True)]
-        return SelectionResult(
-            method=self.name,
-            picks=picks,
-            params={"first": self.first, "seed": ctx.seed},
-            stats={"pool_size": len(pool), "first": order[0] if order else None},
-            timings={"select": time.perf_counter() - t0},
-            # The report draws the cameras in a top view from these.
-            artifacts={"centers": centers.astype(np.float32)},
-        )
+                if self.first == "seed":
+                    start = pool[int(ctx.rng().integers(len(pool)))]
+                else:
+                    c = centers[pool]
+                    start = pool[int(np.argmin(np.linalg.norm(c - c.mean(axis=0), axis=1)))]
+                order, dists = farthest_view_sampling(centers, k, start, pool)
+            return Choice(
+                [Pick(index=i, score=d) for i, d in zip(order, dists, strict=True)],
+                params={"first": self.first, "seed": ctx.seed},
+                stats={"first": order[0] if order else None},
+                # The report draws the cameras in a top view from these.
+                artifacts={"centers": centers.astype(np.float32)},
+            )
+
+        return run_selector(self.name, frames, k, ctx, choose)

@@ -16,10 +16,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from conmax3d.errors import check_int
 from conmax3d.progress import track
 from conmax3d.registry import SELECTORS
-from conmax3d.selectors.base import Pick, SelectContext, SelectionResult
+from conmax3d.selectors.base import Choice, Pick, SelectContext, SelectionResult, run_selector
 from conmax3d.selectors.windows import even_windows
 
 if TYPE_CHECKING:
@@ -50,31 +49,30 @@ class SharpnessSelector:
 
     def select(self, frames: FrameSet, k: int, ctx: SelectContext) -> SelectionResult:
         """Pick one frame from each of ``min(k, len(pool))`` consecutive pool windows."""
-        k = check_int("k", k, low=1)
-        t0 = time.perf_counter()
-        pool = ctx.pool_indices(len(frames))
-        scores = {
-            i: laplacian_variance(frames.load(i))
-            for i in track(pool, "sharpness", len(pool), ctx.progress)
-        }
-        t1 = time.perf_counter()
-        picks = []
-        for window in even_windows(pool, k):
-            s = np.array([scores[i] for i in window])
-            j = int(np.argmax(s))
-            picks.append(Pick(index=window[j], score=float(s[j])))
-        return SelectionResult(
-            method=self.name,
-            picks=picks,
-            params={},
-            stats={
-                "pool_size": len(pool),
-                "score_min": min(scores.values()) if scores else None,
-                "score_max": max(scores.values()) if scores else None,
-            },
-            artifacts={
-                "sharpness": np.array([scores[i] for i in pool]),
-                "sharpness_index": np.array(pool, dtype=np.int32),
-            },
-            timings={"scores": t1 - t0, "select": time.perf_counter() - t1},
-        )
+
+        def choose(pool: list[int], k: int) -> Choice:
+            t0 = time.perf_counter()
+            scores = {
+                i: laplacian_variance(frames.load(i))
+                for i in track(pool, "sharpness", len(pool), ctx.progress)
+            }
+            t_scores = time.perf_counter() - t0
+            picks = []
+            for window in even_windows(pool, k):
+                s = np.array([scores[i] for i in window])
+                j = int(np.argmax(s))
+                picks.append(Pick(index=window[j], score=float(s[j])))
+            return Choice(
+                picks,
+                stats={
+                    "score_min": min(scores.values()) if scores else None,
+                    "score_max": max(scores.values()) if scores else None,
+                },
+                artifacts={
+                    "sharpness": np.array([scores[i] for i in pool]),
+                    "sharpness_index": np.array(pool, dtype=np.int32),
+                },
+                timings={"scores": t_scores},
+            )
+
+        return run_selector(self.name, frames, k, ctx, choose)

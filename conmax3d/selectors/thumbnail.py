@@ -17,10 +17,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from conmax3d.errors import check_int
 from conmax3d.progress import track
 from conmax3d.registry import SELECTORS
-from conmax3d.selectors.base import Pick, SelectContext, SelectionResult
+from conmax3d.selectors.base import Choice, Pick, SelectContext, SelectionResult, run_selector
 from conmax3d.selectors.windows import even_windows
 
 if TYPE_CHECKING:
@@ -56,23 +55,23 @@ class ThumbnailSelector:
 
     def select(self, frames: FrameSet, k: int, ctx: SelectContext) -> SelectionResult:
         """Pick one frame from each of ``min(k, len(pool))`` consecutive pool windows."""
-        k = check_int("k", k, low=1)
-        t0 = time.perf_counter()
-        pool = ctx.pool_indices(len(frames))
-        hists = {
-            i: rgb_histogram(frames.load(i))
-            for i in track(pool, "histograms", len(pool), ctx.progress)
-        }
-        t1 = time.perf_counter()
-        picks = []
-        windows = even_windows(pool, k)
-        for window in windows:
-            j, d = most_typical(np.stack([hists[i] for i in window]))
-            picks.append(Pick(index=window[j], score=float(d[j])))
-        return SelectionResult(
-            method=self.name,
-            picks=picks,
-            params={},
-            stats={"pool_size": len(pool), "window_sizes": [len(w) for w in windows]},
-            timings={"histograms": t1 - t0, "select": time.perf_counter() - t1},
-        )
+
+        def choose(pool: list[int], k: int) -> Choice:
+            t0 = time.perf_counter()
+            hists = {
+                i: rgb_histogram(frames.load(i))
+                for i in track(pool, "histograms", len(pool), ctx.progress)
+            }
+            t_hist = time.perf_counter() - t0
+            picks = []
+            windows = even_windows(pool, k)
+            for window in windows:
+                j, d = most_typical(np.stack([hists[i] for i in window]))
+                picks.append(Pick(index=window[j], score=float(d[j])))
+            return Choice(
+                picks,
+                stats={"window_sizes": [len(w) for w in windows]},
+                timings={"histograms": t_hist},
+            )
+
+        return run_selector(self.name, frames, k, ctx, choose)

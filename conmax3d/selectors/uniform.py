@@ -8,13 +8,11 @@ the middle frame.
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from conmax3d.errors import check_int
 from conmax3d.registry import SELECTORS
-from conmax3d.selectors.base import Pick, SelectContext, SelectionResult
+from conmax3d.selectors.base import Choice, Pick, SelectContext, SelectionResult, run_selector
 from conmax3d.selectors.windows import evenly_spaced
 
 if TYPE_CHECKING:
@@ -30,14 +28,10 @@ class UniformSelector:
 
     def select(self, frames: FrameSet, k: int, ctx: SelectContext) -> SelectionResult:
         """Pick ``min(k, len(pool))`` evenly spaced pool frames, in input order."""
-        k = check_int("k", k, low=1)
-        t0 = time.perf_counter()
-        pool = ctx.pool_indices(len(frames))
-        picks = [Pick(index=pool[p]) for p in evenly_spaced(len(pool), k)]
-        return SelectionResult(
-            method=self.name,
-            picks=picks,
-            params={},
-            stats={"pool_size": len(pool)},
-            timings={"select": time.perf_counter() - t0},
+        return run_selector(
+            self.name,
+            frames,
+            k,
+            ctx,
+            lambda pool, k: Choice([Pick(index=pool[p]) for p in evenly_spaced(len(pool), k)]),
         )

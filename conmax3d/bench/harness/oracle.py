@@ -15,7 +15,6 @@ much any selector could gain under its protocol.
 
 from __future__ import annotations
 
-import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -25,7 +24,7 @@ import numpy as np
 from conmax3d.bench.harness.proximity import EPS, view_distances
 from conmax3d.errors import InputError, check_int
 from conmax3d.registry import SELECTORS
-from conmax3d.selectors.base import Pick, SelectContext, SelectionResult
+from conmax3d.selectors.base import Choice, Pick, SelectContext, SelectionResult, run_selector
 from conmax3d.selectors.cameras import camera_centers
 
 if TYPE_CHECKING:
@@ -108,18 +107,16 @@ class KMedianOracle:
     name: str = "oracle-kmedian"
 
     def select(self, frames: FrameSet, k: int, ctx: SelectContext) -> SelectionResult:
-        k = check_int("k", k, low=1)
+        check_int("k", k, low=1)
         centers = camera_centers(frames, self.name)
-        t0 = time.perf_counter()
-        pool = ctx.pool_indices(len(frames))
-        order = camera_k_median(centers, pool, k) if pool else []
-        return SelectionResult(
-            method=self.name,
-            picks=[Pick(index=i) for i in order],
-            stats={"pool_size": len(pool)},
-            timings={"select": time.perf_counter() - t0},
-            artifacts={"centers": centers.astype(np.float32)},
-        )
+
+        def choose(pool: list[int], k: int) -> Choice:
+            order = camera_k_median(centers, pool, k) if pool else []
+            return Choice(
+                [Pick(index=i) for i in order], artifacts={"centers": centers.astype(np.float32)}
+            )
+
+        return run_selector(self.name, frames, k, ctx, choose)
 
 
 @SELECTORS.register("oracle-test")
@@ -138,25 +135,27 @@ class HeldOutOracle:
         check_int("n_nearest", self.n_nearest, low=1)
 
     def select(self, frames: FrameSet, k: int, ctx: SelectContext) -> SelectionResult:
-        k = check_int("k", k, low=1)
+        check_int("k", k, low=1)
         centers = camera_centers(frames, self.name)
-        pool = ctx.pool_indices(len(frames))
-        in_pool = set(pool)
-        test = [i for i in range(len(frames)) if i not in in_pool]
-        if not test:
-            raise InputError(
-                "oracle-test needs held-out frames (a pool smaller than the frame set): "
-                "it is a benchmark reference, run it through `conmax3d bench`"
+
+        def choose(pool: list[int], k: int) -> Choice:
+            in_pool = set(pool)
+            test = [i for i in range(len(frames)) if i not in in_pool]
+            if not test:
+                raise InputError(
+                    "oracle-test needs held-out frames (a pool smaller than the frame set): "
+                    "it is a benchmark reference, run it through `conmax3d bench`"
+                )
+            order, scores = (
+                held_out_greedy(centers, pool, test, k, n_nearest=self.n_nearest)
+                if pool
+                else ([], [])
             )
-        t0 = time.perf_counter()
-        order, scores = (
-            held_out_greedy(centers, pool, test, k, n_nearest=self.n_nearest) if pool else ([], [])
-        )
-        return SelectionResult(
-            method=self.name,
-            picks=[Pick(index=i, score=s) for i, s in zip(order, scores, strict=True)],
-            params={"n_nearest": self.n_nearest},
-            stats={"pool_size": len(pool), "n_test": len(test)},
-            timings={"select": time.perf_counter() - t0},
-            artifacts={"centers": centers.astype(np.float32)},
-        )
+            return Choice(
+                [Pick(index=i, score=s) for i, s in zip(order, scores, strict=True)],
+                params={"n_nearest": self.n_nearest},
+                stats={"n_test": len(test)},
+                artifacts={"centers": centers.astype(np.float32)},
+            )
+
+        return run_selector(self.name, frames, k, ctx, choose)
