@@ -14,7 +14,7 @@ from conmax3d._version import __version__
 from conmax3d.cache import Cache, default_cache_dir
 from conmax3d.errors import ConMax3DError, InputError, UsageError
 from conmax3d.pipeline import Selection, select
-from conmax3d.registry import BACKENDS, EMBEDDERS, SEGMENTERS, SELECTORS, SOURCES
+from conmax3d.registry import EMBEDDERS, SEGMENTERS, SELECTORS, SOURCES
 from conmax3d.selectors.base import Pick, SelectContext, SelectionResult
 from conmax3d.selectors.greedy import greedy_lazy, greedy_naive
 from conmax3d.sources.base import Cameras, FrameRecord, FrameSet
@@ -28,7 +28,6 @@ def open_source(path, **kwargs):  # type: ignore[no-untyped-def]
 
 
 __all__ = [
-    "BACKENDS",
     "EMBEDDERS",
     "SEGMENTERS",
     "SELECTORS",

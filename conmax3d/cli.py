@@ -6,12 +6,6 @@ the traceback.
 
 from __future__ import annotations
 
-import os
-
-# OpenMP threads that spin while waiting made torch 10-30x slower when the other core was
-# busy (docs/benchmarks.md); it must be set before torch or the rasterizer start.
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-
 import argparse
 import logging
 import sys
@@ -54,10 +48,6 @@ class _Bars:
             self.bars.pop(stage, None)
 
 
-def _int_or_none(v: str) -> int | None:
-    return None if v.lower() == "auto" else int(v)
-
-
 def _add_select(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "select",
@@ -80,31 +70,13 @@ def _add_select(sub: argparse._SubParsersAction) -> None:
         "--method", default="conmax3d", help="selector (default conmax3d); see `conmax3d list`"
     )
     p.add_argument("--seed", type=int, default=0)
-    g = p.add_argument_group("ConMax3D")
+    g = p.add_argument_group("features (ConMax3D)")
     g.add_argument("--segmenter", default=None, help="felzenszwalb (default), slic or sam")
     g.add_argument("--sam-checkpoint", default=None, help="SAM checkpoint path (--segmenter sam)")
     g.add_argument("--sam-model", default=None, choices=["vit_b", "vit_l", "vit_h"])
     g.add_argument("--embedder", default=None, help="efficientnet (default) or color")
-    # (flag, type, choices, help): every ConMax3D option defaults to None (the selector's own)
-    options: list[tuple[str, Any, list[str] | None, str]] = [
-        ("--embed-mode", str, ["crop", "pool"], "efficientnet: per segment crop, or pooled"),
-        ("--min-cluster-size", int, None, "HDBSCAN min cluster size (default max(2, N // 4))"),
-        ("--min-samples", int, None, "HDBSCAN min_samples (default 3)"),
-        ("--dims", int, None, "PCA dimensions before HDBSCAN (default 16)"),
-        ("--bitmap-scale", int, None, "coverage bitmaps: the frame downscaled by this (4)"),
-        ("--outliers", str, ["discard", "singleton"], "outlier segments: dropped or one each"),
-        ("--strata", str, ["none", "order"], "order: one pick per k windows of input order"),
-        (
-            "--first",
-            str,
-            ["coverage", "ends", "seed", "centroid"],
-            "first pick: conmax3d coverage|ends (both ends of the input), fvs seed|centroid",
-        ),
-        ("--sharpness", float, None, "weight of the sharpness-weighted pixels (default 0)"),
-        ("--spread", float, None, "weight of the appearance-spread term (default 0)"),
-    ]
-    for flag, typ, choices, text in options:
-        g.add_argument(flag, type=typ, choices=choices, default=None, help=text)
+    g.add_argument("--embed-mode", choices=["crop", "pool"], help="efficientnet: crop or pooled")
+    _add_selector_params(p)
     s = p.add_argument_group("input")
     s.add_argument("--long-side", type=int, default=504, help="working resolution (default 504)")
     s.add_argument("--downscale", type=int, default=None, help="LLFF: use images_N")
@@ -124,8 +96,50 @@ def _add_select(sub: argparse._SubParsersAction) -> None:
     o.add_argument("--no-cache", action="store_true", help="disable the cache")
 
 
+#: Options the select command spells itself (the features group and the input options).
+_OWN = {"segmenter", "embedder", "segmenter_params", "embedder_params"}
+
+
+def _add_selector_params(p: argparse.ArgumentParser) -> None:
+    """One option per scalar field of the registered selectors, derived from the dataclasses.
+
+    Every option defaults to None, which leaves the selector's own default; a selector that
+    has no such field refuses it by name. The defaults: `conmax3d list --params METHOD`.
+    """
+    from conmax3d.params import cli_parser, union_of_scalars
+    from conmax3d.registry import SELECTORS
+
+    g = p.add_argument_group(
+        "selector parameters",
+        "experimental levers, from the selectors' fields; each selector's defaults: "
+        "`conmax3d list --params METHOD`",
+    )
+    factories = [(n, SELECTORS.get(n)) for n in SELECTORS.names()]
+    for param, takers in union_of_scalars(factories):
+        if param.name in _OWN:
+            continue
+        text = param.help.split(". ")[0].rstrip(".")
+        g.add_argument(
+            param.flag,
+            dest=f"param_{param.name}",
+            type=cli_parser(param.type),
+            default=None,
+            metavar=param.name.upper(),
+            help=f"{text} [{', '.join(takers)}]",
+        )
+    g.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="any selector parameter, the value read as in TOML (repeatable)",
+    )
+
+
 def _selector_params(a: argparse.Namespace) -> dict[str, Any]:
-    """The ConMax3D options given; a selector that does not take one refuses it by name."""
+    """The selector options given; a selector that does not take one refuses it by name."""
+    from conmax3d.params import parse_assignments
+
     params: dict[str, Any] = {}
     seg: dict[str, Any] = {}
     if a.sam_checkpoint:
@@ -140,19 +154,10 @@ def _selector_params(a: argparse.Namespace) -> dict[str, Any]:
         params["embedder"] = a.embedder
     if a.embed_mode:
         params["embedder_params"] = {"mode": a.embed_mode}
-    for name in (
-        "min_cluster_size",
-        "min_samples",
-        "dims",
-        "bitmap_scale",
-        "outliers",
-        "strata",
-        "first",
-        "sharpness",
-        "spread",
-    ):
-        if getattr(a, name) is not None:
-            params[name] = getattr(a, name)
+    for key, value in vars(a).items():
+        if key.startswith("param_") and value is not None:
+            params[key[len("param_") :]] = value
+    params.update(parse_assignments(a.set))
     return params
 
 
@@ -185,8 +190,6 @@ def cmd_select(a: argparse.Namespace) -> int:
 
         source = default_demo_dir()
     out = Path(a.out)
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out {out} exists and is not a folder")
     check_output_folder(out, overwrite=a.overwrite)
     bars = _Bars(enabled=not a.quiet)
     sel = select(
@@ -234,9 +237,21 @@ def cmd_report(a: argparse.Namespace) -> int:
 
 
 def cmd_list(a: argparse.Namespace) -> int:
-    from conmax3d.registry import BACKENDS, EMBEDDERS, SEGMENTERS, SELECTORS
+    from conmax3d.registry import EMBEDDERS, SEGMENTERS, SELECTORS
 
-    for reg in (SELECTORS, SEGMENTERS, EMBEDDERS, BACKENDS):
+    if a.params:
+        from conmax3d.params import describe
+
+        print(describe(a.params, SELECTORS.get(a.params)))
+        return 0
+    registries = [SELECTORS, SEGMENTERS, EMBEDDERS]
+    try:
+        from conmax3d.bench.splat.base import BACKENDS
+    except ImportError:  # an installation without the bench
+        pass
+    else:
+        registries.append(BACKENDS)
+    for reg in registries:
         try:
             names = reg.names()
         except ImportError:
@@ -305,7 +320,10 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="folder relative scene paths resolve against (default $CONMAX3D_DATA)",
     )
-    sub.add_parser("list", help="list the registered components")
+    ls = sub.add_parser("list", help="list the registered components")
+    ls.add_argument(
+        "--params", metavar="METHOD", help="print METHOD's parameters with their defaults"
+    )
     return parser
 
 

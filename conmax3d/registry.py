@@ -78,9 +78,9 @@ class Registry(Generic[T]):
         return iter(self.names())
 
 
-# Imported here (not in the subpackages) so that there is exactly one place to look.
+# Imported here (not in the subpackages) so that there is exactly one place to look. The
+# bench's reconstruction backends, an optional extra, have theirs in conmax3d.bench.splat.base.
 SOURCES: Registry[Any] = Registry("frame source", "conmax3d.sources")
 SEGMENTERS: Registry[Any] = Registry("segmenter", "conmax3d.features.segmenters")
 EMBEDDERS: Registry[Any] = Registry("embedder", "conmax3d.features.embedders")
 SELECTORS: Registry[Any] = Registry("selector", "conmax3d.selectors")
-BACKENDS: Registry[Any] = Registry("reconstruction backend", "conmax3d.bench.splat.backends")

@@ -9,11 +9,11 @@ from pathlib import Path
 from typing import Any
 
 from conmax3d.cache import Cache, default_cache_dir
-from conmax3d.errors import InputError, check_int
+from conmax3d.errors import InputError, UsageError, check_int
 from conmax3d.outputs.selection import Selection
 from conmax3d.progress import ProgressCallback, no_progress
 from conmax3d.registry import SELECTORS
-from conmax3d.selectors.base import SelectContext
+from conmax3d.selectors.base import SelectContext, Selector
 from conmax3d.sources.base import FrameSet
 
 log = logging.getLogger(__name__)
@@ -27,7 +27,7 @@ def select(
     source: str | os.PathLike[str] | FrameSet,
     k: int = 10,
     *,
-    method: str = "conmax3d",
+    method: str | Selector = "conmax3d",
     params: dict[str, Any] | None = None,
     seed: int = 0,
     pool: list[int] | None = None,
@@ -47,8 +47,10 @@ def select(
             or an already opened :class:`FrameSet`.
         k: Number of frames to select. More than the frames available selects them all
             (with a warning).
-        method: Registered selector name (``conmax3d.registry.SELECTORS.names()``).
-        params: The selector's keyword parameters.
+        method: Registered selector name (``conmax3d.registry.SELECTORS.names()``), or a
+            selector instance (``ConMax3D(strata="order")``), which keeps its parameters
+            typed end to end.
+        params: The named selector's keyword parameters (not with an instance).
         seed: Seed of every random choice.
         pool: Indices that may be selected (default: all frames).
         cache_dir: Cache folder (default :func:`conmax3d.cache.default_cache_dir`).
@@ -71,7 +73,12 @@ def select(
     seed = check_int("seed", seed, low=0)
     from conmax3d.sources import detect_kind, open_source
 
-    selector = SELECTORS.create(method, **(params or {}))
+    if isinstance(method, str):
+        selector = SELECTORS.create(method, **(params or {}))
+    elif params:
+        raise UsageError("give params with a selector name, not with a selector instance")
+    else:
+        selector = method
     t_start = time.perf_counter()
     cache_root = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     if isinstance(source, FrameSet):

@@ -16,8 +16,6 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
 from conmax3d.errors import InputError, check_int
 from conmax3d.sources.imageio import probe_size
 from conmax3d.sources.images import list_images, target_size
@@ -104,15 +102,6 @@ def choose_image_dir(root: Path, *, long_side: int | None, downscale: int | None
 def scene_working_size(size: tuple[int, int], long_side: int | None) -> tuple[int, int]:
     """Working size of a scene whose images are ``size``."""
     return target_size(size[0], size[1], long_side)
-
-
-def scale_intrinsics(K: np.ndarray, src: tuple[int, int], dst: tuple[int, int]) -> np.ndarray:
-    """Rescale ``(..., 3, 3)`` intrinsics from image size ``src`` to ``dst`` (width, height)."""
-    sx, sy = dst[0] / src[0], dst[1] / src[1]
-    out = np.array(K, dtype=np.float64, copy=True)
-    out[..., 0, :] *= sx
-    out[..., 1, :] *= sy
-    return out
 
 
 def check_aspect(

@@ -147,9 +147,10 @@ def run_bench(
     """
     from conmax3d.bench.harness import oracle  # noqa: F401  (registers the oracle references)
     from conmax3d.bench.harness.scenes import build_bench_scene
+    from conmax3d.bench.splat.base import BACKENDS
     from conmax3d.outputs.write import selection_document
     from conmax3d.pipeline.select import select
-    from conmax3d.registry import BACKENDS, SELECTORS
+    from conmax3d.registry import SELECTORS
     from conmax3d.sources import open_source
 
     cb = progress or no_progress

@@ -10,11 +10,10 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from conmax3d.bench.splat.base import ReconScene, Reconstruction, TrainContext
+from conmax3d.bench.splat.base import BACKENDS, ReconScene, Reconstruction, TrainContext
 from conmax3d.bench.splat.gaussians import RenderFn, render_cpu
 from conmax3d.bench.splat.trainer import TrainSettings, train_and_render
 from conmax3d.errors import ConMax3DError, check_int
-from conmax3d.registry import BACKENDS
 
 
 def _settings(backend: Any, max_sh_degree: int) -> TrainSettings:

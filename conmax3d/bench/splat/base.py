@@ -14,6 +14,10 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from conmax3d.progress import ProgressCallback, no_progress
+from conmax3d.registry import Registry
+
+#: Reconstruction backends by name; importing :mod:`.backends` registers the built-in ones.
+BACKENDS: Registry[Any] = Registry("reconstruction backend", "conmax3d.bench.splat.backends")
 
 
 @dataclass

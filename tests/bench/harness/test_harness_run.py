@@ -260,7 +260,7 @@ def test_method_variants_run_a_selector_with_their_own_params(tmp_path: Path) ->
 
 def _splat_available() -> bool:
     try:
-        from conmax3d.registry import BACKENDS
+        from conmax3d.bench.splat.base import BACKENDS
 
         return "splat-cpu" in BACKENDS
     except ImportError:

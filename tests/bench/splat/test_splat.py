@@ -267,8 +267,8 @@ def test_densification_cap_and_random_init():
 
 
 def test_registered_backends():
+    from conmax3d.bench.splat.base import BACKENDS
     from conmax3d.errors import ConMax3DError, UsageError
-    from conmax3d.registry import BACKENDS
 
     assert {"splat-cpu", "gsplat"} <= set(BACKENDS.names())
     cpu = BACKENDS.create("splat-cpu", iterations=20, tile=4)
