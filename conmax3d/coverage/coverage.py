@@ -62,3 +62,14 @@ def new_concepts(items: Sequence[np.ndarray], n_pix: int, order: Sequence[int]) 
         out.append(sorted(cs - seen))
         seen |= cs
     return out
+
+
+def concept_masks(elements: np.ndarray, n_pix: int, hw: tuple[int, int]) -> dict[int, np.ndarray]:
+    """Element ids back to ``{concept: bool (h, w) mask}``, concepts ascending (the report)."""
+    out: dict[int, np.ndarray] = {}
+    elements = np.asarray(elements, dtype=np.int64)
+    for c in np.unique(elements // max(1, n_pix)).tolist():
+        m = np.zeros(hw[0] * hw[1], dtype=bool)
+        m[elements[elements // max(1, n_pix) == c] % max(1, n_pix)] = True
+        out[int(c)] = m.reshape(hw)
+    return out

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from conmax3d.coverage.coverage import concept_elements, concept_masks
 from conmax3d.explain.rundata import RunData
 
 #: Colour of outlier masks in every figure.
@@ -172,33 +173,31 @@ def concept_map(run: RunData, frame: int) -> np.ndarray:
     return out
 
 
-def frame_concepts(run: RunData, frame: int) -> dict[int, np.ndarray]:
-    """``P(frame, c)`` for each concept ``c`` of the frame: the union of its masks."""
+def frame_elements(run: RunData, frame: int) -> np.ndarray:
+    """The (concept, pixel) elements of ``frame``, as the selector counted them."""
     arr = run.conmax3d
     assert arr is not None
     segs = run.frame_segments(frame)
-    out: dict[int, np.ndarray] = {}
-    if segs.size == 0:
-        return out
-    masks = run.masks(segs)
     labels = np.asarray(arr["seg_label"])[segs]
-    for j, c in enumerate(labels.tolist()):
-        if c < 0:
-            continue
-        out[c] = out[c] | masks[j] if c in out else masks[j].copy()
-    return out
+    items, _ = concept_elements(np.zeros(len(segs), np.int64), labels, run.masks(segs), 1)
+    return items[0]
+
+
+def _n_pix(run: RunData) -> int:
+    h, w = run.bitmap_hw
+    return h * w
+
+
+def frame_concepts(run: RunData, frame: int) -> dict[int, np.ndarray]:
+    """``P(frame, c)`` for each concept ``c`` of the frame: the union of its masks."""
+    return concept_masks(frame_elements(run, frame), _n_pix(run), run.bitmap_hw)
 
 
 def covered_by(run: RunData, frames: Iterable[int]) -> dict[int, np.ndarray]:
     """The union of ``P(j, c)`` over ``frames``, per concept."""
-    cov: dict[int, np.ndarray] = {}
-    for j in frames:
-        for c, m in frame_concepts(run, int(j)).items():
-            if c in cov:
-                cov[c] |= m
-            else:
-                cov[c] = m
-    return cov
+    parts = [frame_elements(run, int(j)) for j in frames]
+    union = np.unique(np.concatenate(parts)) if parts else np.zeros(0, np.int64)
+    return concept_masks(union, _n_pix(run), run.bitmap_hw)
 
 
 def new_pixels(
@@ -220,13 +219,12 @@ def pick_differences(run: RunData, limit: int | None = None) -> list[dict[int, n
         run: A ConMax3D run.
         limit: Only the first ``limit`` picks (None: all).
     """
-    covered: dict[int, np.ndarray] = {}
+    covered = np.zeros(0, np.int64)
     out = []
     for idx in run.pick_indices[:limit]:
-        concepts = frame_concepts(run, idx)
-        out.append(new_pixels(concepts, covered))
-        for c, m in concepts.items():
-            covered[c] = covered[c] | m if c in covered else m
+        items = frame_elements(run, idx)
+        out.append(concept_masks(np.setdiff1d(items, covered), _n_pix(run), run.bitmap_hw))
+        covered = np.union1d(covered, items)
     return out
 
 
