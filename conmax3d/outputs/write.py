@@ -142,28 +142,6 @@ def _export_source(sel: Selection, index: int) -> Path:
     return r.path if r.frame_number is not None else r.source_path
 
 
-def _write_extras(sel: Selection, tmp: Path) -> None:
-    meta = sel.frames.meta
-    idx = sel.indices
-    if "poses_bounds" in meta:
-        pb = np.load(meta["poses_bounds"])
-        # Rows follow the sorted original names; map by name so that skipped or thinned
-        # frames keep the right rows.
-        row_of = {n: r for r, n in enumerate(meta.get("poses_bounds_names", []))}
-        rows = [row_of.get(sel.frames.records[i].source_path.name) for i in idx]
-        if rows and all(r is not None and r < pb.shape[0] for r in rows):
-            np.save(tmp / "poses_bounds.npy", pb[rows])
-    if "transforms" in meta:
-        path = Path(meta["transforms"])
-        doc = json.loads(path.read_text())
-        by_file = {
-            (path.parent / f["file_path"]).resolve(): f["file_path"] for f in doc.get("frames", [])
-        }
-        names = [by_file.get(sel.frames.records[i].source_path.resolve()) for i in idx]
-        doc["train_filenames"] = [n for n in names if n is not None]
-        (tmp / "transforms.json").write_text(json.dumps(doc, indent=2))
-
-
 def write_selection(
     sel: Selection, out: Path, *, link: bool = False, overwrite: bool = False
 ) -> Path:
@@ -186,7 +164,7 @@ def write_selection(
             else:
                 shutil.copy2(src, dst)
         (tmp / "image_list.txt").write_text("".join(n + "\n" for n in sel.names))
-        _write_extras(sel, tmp)
+        sel.frames.export(sel.indices, tmp)
         if sel.result.artifacts:
             (tmp / "artifacts").mkdir()
             arrays = sel.result.artifacts

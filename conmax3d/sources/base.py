@@ -71,6 +71,10 @@ class FrameRecord:
 #: something else.
 Loader = Callable[[Path, tuple[int, int]], np.ndarray]
 
+#: ``exporter(frames, indices, folder)`` writes a source's own files for the selected
+#: frames into an output folder (an LLFF poses_bounds.npy subset, a transforms.json).
+Exporter = Callable[["FrameSet", Sequence[int], Path], None]
+
 
 @dataclass
 class FrameSet:
@@ -85,6 +89,8 @@ class FrameSet:
         cameras: Cameras when the source carries poses (ConMax3D never uses them).
         colmap_dir: A COLMAP sparse model (``sparse/0``) describing these frames, if any;
             its image names are the records' source file names.
+        exporter: Writes the source's own files for a selection (see :data:`Exporter`),
+            or None when the source has none.
         meta: Source-specific extras (``"poses_bounds"``: path of an LLFF poses_bounds.npy;
             ``"transforms"``: path of a nerfstudio transforms.json; ``"skipped"``: frames
             that could not be read; ``"fps"``: video frame rate; ``"downscale"``).
@@ -97,6 +103,7 @@ class FrameSet:
     loader: Loader
     cameras: Cameras | None = None
     colmap_dir: Path | None = None
+    exporter: Exporter | None = None
     meta: dict[str, Any] = field(default_factory=dict)
     _hashes: dict[int, str] = field(default_factory=dict, repr=False)
 
@@ -124,6 +131,11 @@ class FrameSet:
         if index not in self._hashes:
             self._hashes[index] = file_sha256(self.records[index].path)
         return self._hashes[index]
+
+    def export(self, indices: Sequence[int], folder: Path) -> None:
+        """Write the source's own files for the frames ``indices`` into ``folder``."""
+        if self.exporter is not None:
+            self.exporter(self, indices, folder)
 
     def subset(self, indices: Sequence[int]) -> FrameSet:
         """A frame set of the given frames, in the given order (a view: nothing is copied)."""

@@ -15,6 +15,7 @@ the principal point is the image centre.
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -137,5 +138,18 @@ def open_llff(
         loader=read_rgb,
         cameras=cams,
         colmap_dir=sparse_dir(root),
+        exporter=export_poses_bounds,
         meta=meta,
     )
+
+
+def export_poses_bounds(frames: FrameSet, indices: Sequence[int], folder: Path) -> None:
+    """Write the rows of poses_bounds.npy for the selected frames, in pick order."""
+    meta = frames.meta
+    pb = np.load(meta["poses_bounds"])
+    # Rows follow the sorted original names; map by name so that skipped or thinned
+    # frames keep the right rows.
+    row_of = {n: r for r, n in enumerate(meta.get("poses_bounds_names", []))}
+    rows = [row_of.get(frames.records[i].source_path.name) for i in indices]
+    if rows and all(r is not None and r < pb.shape[0] for r in rows):
+        np.save(folder / "poses_bounds.npy", pb[rows])

@@ -23,6 +23,7 @@ import logging
 import math
 import os
 from collections import Counter
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -209,5 +210,18 @@ def open_nerfstudio(
         size=size,
         loader=read_rgb,
         cameras=Cameras(c2w=c2w, K=K),
+        exporter=export_transforms,
         meta=meta,
     )
+
+
+def export_transforms(frames: FrameSet, indices: Sequence[int], folder: Path) -> None:
+    """Write transforms.json with ``train_filenames`` set to the selected frames."""
+    path = Path(frames.meta["transforms"])
+    doc = json.loads(path.read_text())
+    by_file = {
+        (path.parent / f["file_path"]).resolve(): f["file_path"] for f in doc.get("frames", [])
+    }
+    names = [by_file.get(frames.records[i].source_path.resolve()) for i in indices]
+    doc["train_filenames"] = [n for n in names if n is not None]
+    (folder / "transforms.json").write_text(json.dumps(doc, indent=2))
