@@ -46,9 +46,8 @@ class ConMax3D:
         dims: Dimensions kept by the reduction.
         min_cluster_size: HDBSCAN minimum cluster size (default ``max(2, N // 4)``).
         min_samples: HDBSCAN ``min_samples``. Default 3, not scikit-learn's
-            ``min_cluster_size``: with N // 4 as the cluster size that smoothing made 34-45%
-            of the segments outliers on flower and horns, 3 gives 9-26% with 22-27
-            concepts and no giant cluster (docs/benchmarks.md, "Concept defaults").
+            ``min_cluster_size``, which made far more segments outliers
+            (docs/benchmarks.md, "Concept defaults", has the measurements).
         bitmap_scale: P(i, c) bitmaps are the frame downscaled by this factor.
         spread: Weight of the pose-free appearance-representation term
             (:mod:`conmax3d.coverage.spread`); 0, the default, is the paper's objective.
@@ -62,7 +61,7 @@ class ConMax3D:
         first: ``"coverage"`` (the paper: the greedy's own first pick, the frame with the
             most concept pixels) or ``"ends"``: the first and the last pool frames in input
             order are picked first, then the greedy goes on from them, so that the two ends
-            of the capture path are always in (issue 6: fern lost its end views).
+            of the capture path are always in (docs/benchmarks.md, "The first pick").
     """
 
     segmenter: str = "felzenszwalb"

@@ -1,4 +1,4 @@
-"""Benchmark reference points that use what a real selector never has (issue 6).
+"""Benchmark reference points that use what a real selector never has.
 
 These are not frame selectors for users: they exist so that the benchmark can say how
 much any selector could gain under its protocol.
