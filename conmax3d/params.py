@@ -108,12 +108,27 @@ def describe(name: str, factory: Callable[..., Any]) -> str:
 
 def parse_value(text: str) -> Any:
     """A command-line value as TOML reads it (``3``, ``0.5``, ``true``), else the string."""
-    import tomllib
-
+    try:
+        import tomllib
+    except ImportError:  # Python 3.10: TOML's scalars by hand
+        return _parse_scalar(text)
     try:
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         return text
+
+
+def _parse_scalar(text: str) -> Any:
+    if text in ("true", "false"):
+        return text == "true"
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    if len(text) >= 2 and text[0] == text[-1] and text[0] in "'\"":
+        return text[1:-1]
+    return text
 
 
 def parse_assignments(items: Iterable[str]) -> dict[str, Any]:

@@ -38,6 +38,10 @@ def test_list_params_prints_every_field_and_its_default(capsys):
 def test_values_parse_as_toml():
     assert parse_value("3") == 3 and parse_value("0.5") == 0.5 and parse_value("true") is True
     assert parse_value("order") == "order" and parse_value('"3"') == "3"
+    from conmax3d.params import _parse_scalar  # the Python 3.10 path, without tomllib
+
+    for text in ("3", "0.5", "true", "order", '"3"'):
+        assert _parse_scalar(text) == parse_value(text)
     assert parse_assignments(["dims=8", "min-samples = 2", "first=ends"]) == {
         "dims": 8,
         "min_samples": 2,
