@@ -109,7 +109,10 @@ def test_same_picks(scene: str, method: str, expected: dict[str, Any], cache: Pa
 
 
 def test_same_demo_selection_json(expected: dict[str, Any], cache: Path, tmp_path: Path) -> None:
-    assert demo_document(tmp_path, cache) == expected["demo_selection"]
+    doc = demo_document(tmp_path, cache)
+    # Added by issue 15 (the report reads it instead of testing the method's name).
+    assert doc.pop("objective_unit") == "concept-pixels"
+    assert doc == expected["demo_selection"]
 
 
 if __name__ == "__main__" and "--record" in sys.argv:

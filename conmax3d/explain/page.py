@@ -17,6 +17,16 @@ from conmax3d.explain import figures as fg
 from conmax3d.explain.htmlparts import CSS, FIG_DIR, chip, esc, kv, num, short
 from conmax3d.explain.rundata import RunData
 
+#: Per objective unit: what the coverage curve counts, and the unit of a pick's gain.
+UNIT_TEXT = {
+    "concept-pixels": (
+        "concept-pixels: for every concept, the pixels (at the coverage bitmap "
+        "resolution) where some selected frame shows that concept",
+        "concept-pixels",
+    ),
+    "3D points": ("3D points (of the SfM model) seen by the selected frames", "new 3D points"),
+}
+
 log = logging.getLogger(__name__)
 
 
@@ -122,15 +132,10 @@ class Page:
         k = len(run.picks)
         n = max(run.pool_size, curve.size, k)
         full = an.full_curve(curve, n)
-        pcm = run.method == "pcm"
-        quantity = "3D points" if pcm else "concept-pixels"
+        quantity = run.objective_unit or "objective"
         pts = (run.selection.get("stats") or {}).get("pool_points")
-        if pcm and isinstance(pts, int | float):
-            ylabel = f"covered 3D points (fraction of {int(pts):,})"
-        elif pcm:
-            ylabel = "covered 3D points (fraction of all)"
-        else:
-            ylabel = "covered concept-pixels (fraction of all)"
+        of = f"{int(pts):,}" if isinstance(pts, int | float) else "all"
+        ylabel = f"covered {quantity} (fraction of {of})"
         n_filled = sum(bool(p.get("filled")) for p in run.picks)
         adv = an.budget_advice(curve, k, n_filled=n_filled, quantity=quantity)
         fg.coverage_curve(
@@ -146,12 +151,7 @@ class Page:
             f"{'k = ' + str(kk) if kk else 'not reached'}</td></tr>"
             for lv, kk in adv.levels.items()
         )
-        what = (
-            "3D points (of the SfM model) seen by the selected frames"
-            if pcm
-            else "concept-pixels: for every concept, the pixels (at the coverage bitmap "
-            "resolution) where some selected frame shows that concept"
-        )
+        what = UNIT_TEXT.get(quantity, (quantity, ""))[0]
         self.parts.append(
             "<h2 id='budget'>Is k right? The coverage curve</h2>"
             f"<div class='verdict v-{adv.verdict}' id='verdict' data-verdict='{adv.verdict}'>"
@@ -172,11 +172,7 @@ class Page:
     def strip(self, max_strip: int) -> None:
         run = self.run
         picks = run.picks
-        unit = (
-            "concept-pixels"
-            if run.conmax3d is not None
-            else ("new 3D points" if run.method == "pcm" else "")
-        )
+        unit = UNIT_TEXT.get(run.objective_unit or "", ("", ""))[1]
         cards = []
         for rank, p in enumerate(picks[:max_strip], start=1):  # position, whatever "rank" base
             idx = int(p["index"])

@@ -55,6 +55,17 @@ class RunData:
         return str(self.selection.get("method", "?"))
 
     @property
+    def objective_unit(self) -> str | None:
+        """What the run's objective counts (``selection.json["objective_unit"]``)."""
+        if "objective_unit" in self.selection:
+            unit = self.selection["objective_unit"]
+            return None if unit is None else str(unit)
+        # selection.json written before the field existed: PCM or a ConMax3D run (artifacts).
+        if self.method == "pcm":
+            return "3D points"
+        return "concept-pixels" if self.conmax3d is not None else None
+
+    @property
     def picks(self) -> list[dict[str, Any]]:
         return list(self.selection.get("picks") or [])
 

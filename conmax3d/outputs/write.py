@@ -100,6 +100,7 @@ def selection_document(sel: Selection) -> dict[str, Any]:
             "stats": sel.result.stats,
             "timings": sel.timings,
             "curve": sel.result.curve,
+            "objective_unit": sel.result.unit,
             "artifacts": {method: f"artifacts/{method}.npz"} if sel.result.artifacts else {},
             "warnings": sel.warnings,
         }

@@ -91,6 +91,8 @@ class SelectionResult:
         artifacts: Arrays the report reads (saved as ``artifacts/<method>.npz``).
         curve: Objective value (covered fraction) after each greedy step up to the whole
             pool, when the selector has a coverage objective.
+        unit: What the objective counts (``Pick.gain``'s unit: ``"concept-pixels"``,
+            ``"3D points"``), or None for a selector without an objective.
         warnings: Messages for the user (also logged).
     """
 
@@ -101,6 +103,7 @@ class SelectionResult:
     timings: dict[str, float] = field(default_factory=dict)
     artifacts: dict[str, np.ndarray] = field(default_factory=dict)
     curve: list[float] | None = None
+    unit: str | None = None
     warnings: list[str] = field(default_factory=list)
 
     @property

@@ -272,6 +272,7 @@ def select_by_coverage(
         method="conmax3d",
         picks=picks,
         curve=curve,
+        unit="concept-pixels",
         warnings=warnings,
         stats={"coverage": picks[-1].coverage if picks else 0.0},
     )

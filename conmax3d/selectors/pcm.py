@@ -229,6 +229,7 @@ class PCMSelector:
         }
         stats.update({k_: v for k_, v in vis.info.items() if k_ not in stats})
         return SelectionResult(
+            unit="3D points",
             method=self.name,
             picks=picks,
             params={**self.params(), "seed": ctx.seed},
