@@ -31,10 +31,22 @@ class GreedyStep:
     total: float
 
 
+def _as_set(a: np.ndarray) -> np.ndarray:
+    """``a`` as a sorted array of distinct int64 ids, not copied when it already is one."""
+    arr = np.asarray(a, dtype=np.int64)
+    if arr.ndim != 1:
+        arr = arr.reshape(-1)
+    # Callers' items are usually sorted and distinct already (``concept_elements`` makes
+    # them so); checking is a fraction of what a sort per item costs.
+    if arr.size > 1 and not (arr[1:] > arr[:-1]).all():
+        arr = np.unique(arr)
+    return arr
+
+
 def _prepare(
     items: Sequence[np.ndarray], n_elements: int, weights: np.ndarray | None
 ) -> tuple[list[np.ndarray], np.ndarray]:
-    arrs = [np.unique(np.asarray(a, dtype=np.int64)) for a in items]
+    arrs = [_as_set(a) for a in items]
     for a in arrs:
         if a.size and (a[0] < 0 or a[-1] >= n_elements):
             raise ValueError(f"element ids must lie in [0, {n_elements})")
@@ -45,6 +57,14 @@ def _prepare(
         if w.shape != (n_elements,) or np.any(w < 0):
             raise ValueError("weights must be a non-negative array of length n_elements")
     return arrs, w
+
+
+def _gain(a: np.ndarray, covered: np.ndarray, w: np.ndarray | None) -> float:
+    """Weight of the elements of ``a`` not yet covered; ``w=None``: unit weights."""
+    if w is None:
+        # Equal to summing ones (exact below 2**53), without gathering the weights.
+        return float(a.size - np.count_nonzero(covered[a]))
+    return float(w[a[~covered[a]]].sum())
 
 
 def _candidates(n: int, candidates: Sequence[int] | None) -> list[int]:
@@ -120,9 +140,41 @@ def greedy_lazy(
     """
     arrs, w = _prepare(items, n_elements, weights)
     g = _groups(len(arrs), groups)
-    used: set[int] = set()
-    covered = np.zeros(n_elements, dtype=bool)
-    heap = [(-float(w[arrs[i]].sum()), i) for i in _candidates(len(arrs), candidates)]
+    return _lazy_engine(
+        arrs,
+        None if weights is None else w,
+        k,
+        _candidates(len(arrs), candidates),
+        g,
+        covered=np.zeros(n_elements, dtype=bool),
+        used=set(),
+        fresh=True,
+    )
+
+
+def _lazy_engine(
+    arrs: list[np.ndarray],
+    w: np.ndarray | None,
+    k: int,
+    cands: list[int],
+    g: np.ndarray | None,
+    *,
+    covered: np.ndarray,
+    used: set[int],
+    fresh: bool,
+) -> list[GreedyStep]:
+    """Lazy greedy over prepared items from ``covered`` (updated) and the groups ``used``.
+
+    ``w=None`` means unit weights; ``fresh``: nothing is covered yet, so the first bounds
+    are the items' whole weights. Totals count from 0 (the gains of these steps only).
+    """
+    if fresh:
+        if w is None:
+            heap = [(-float(arrs[i].size), i) for i in cands]
+        else:
+            heap = [(-float(w[arrs[i]].sum()), i) for i in cands]
+    else:
+        heap = [(-_gain(arrs[i], covered, w), i) for i in cands]
     heapq.heapify(heap)
     steps: list[GreedyStep] = []
     total = 0.0
@@ -131,7 +183,7 @@ def greedy_lazy(
         if g is not None and int(g[item]) in used:
             continue
         a = arrs[item]
-        gain = float(w[a[~covered[a]]].sum())
+        gain = _gain(a, covered, w)
         if heap and (-gain, item) > heap[0]:
             heapq.heappush(heap, (-gain, item))
             continue
@@ -164,14 +216,15 @@ def greedy_after(
         return greedy_lazy(
             items, n_elements, k, weights=weights, candidates=candidates, groups=groups
         )
-    arrs, w = _prepare(items, n_elements, weights)
+    arrs, w_all = _prepare(items, n_elements, weights)
+    w = None if weights is None else w_all
     g = _groups(len(arrs), groups)
     covered = np.zeros(n_elements, dtype=bool)
     steps: list[GreedyStep] = []
     total = 0.0
     for item in forced[:k]:
         a = arrs[item]
-        gain = float(w[a[~covered[a]]].sum())
+        gain = _gain(a, covered, w)
         covered[a] = True
         total += gain
         steps.append(GreedyStep(int(item), gain, total))
@@ -182,14 +235,10 @@ def greedy_after(
         for i in _candidates(len(arrs), candidates)
         if i not in taken and (g is None or int(g[i]) not in used)
     ]
-    more = greedy_lazy(
-        [a[~covered[a]] for a in arrs],
-        n_elements,
-        k - len(steps),
-        weights=w,
-        candidates=rest,
-        groups=g,
-    )
+    # The greedy goes on from the forced coverage; a gain over the items' uncovered
+    # elements is the gain the greedy on the residual items would compute, in the same
+    # summation order, so steps and ties are as there, without building the residuals.
+    more = _lazy_engine(arrs, w, k - len(steps), rest, g, covered=covered, used=used, fresh=False)
     return steps + [GreedyStep(st.item, st.gain, st.total + total) for st in more]
 
 
@@ -225,21 +274,30 @@ def farthest_fill(
         The added frame indices, in order.
     """
     feats = np.asarray(features, dtype=np.float64)
-    rest = [c for c in sorted(set(candidates)) if c not in set(chosen)]
+    chosen_set = set(chosen)
+    rest = [c for c in sorted(set(candidates)) if c not in chosen_set]
     out: list[int] = []
     if not rest or n <= 0:
         return out
+    pool = feats[rest]
+    taken = np.zeros(len(rest), dtype=bool)
     if chosen:
-        dmin = np.min(np.linalg.norm(feats[rest][:, None] - feats[list(chosen)][None], axis=2), 1)
+        # One chosen frame at a time: broadcasting (rest, chosen, D) differences needs
+        # gigabytes for a few hundred picks of image-sized features. Same distances.
+        dmin = np.full(len(rest), np.inf)
+        for c in chosen:
+            np.minimum(dmin, np.linalg.norm(pool - feats[c], axis=1), out=dmin)
     else:
-        first = rest[int(np.argmin(np.linalg.norm(feats[rest] - feats[rest].mean(0), axis=1)))]
-        out.append(first)
-        dmin = np.linalg.norm(feats[rest] - feats[first], axis=1)
+        j = int(np.argmin(np.linalg.norm(pool - pool.mean(0), axis=1)))
+        out.append(rest[j])
+        taken[j] = True
+        dmin = np.linalg.norm(pool - pool[j], axis=1)
     while len(out) < n:
-        dmin = np.where(np.isin(rest, out), -np.inf, dmin)
+        dmin = np.where(taken, -np.inf, dmin)
         j = int(np.argmax(dmin))
         if not np.isfinite(dmin[j]):
             break
         out.append(rest[j])
-        dmin = np.minimum(dmin, np.linalg.norm(feats[rest] - feats[rest[j]], axis=1))
+        taken[j] = True
+        dmin = np.minimum(dmin, np.linalg.norm(pool - pool[j], axis=1))
     return out

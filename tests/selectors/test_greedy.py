@@ -164,3 +164,74 @@ def test_greedy_after_is_the_naive_greedy_on_the_residual(seed):
     assert [s.item for s in steps[2:]] == [s.item for s in ref]
     assert [s.gain for s in steps[2:]] == pytest.approx([s.gain for s in ref])
     assert steps[-1].total == pytest.approx(coverage_total(items, 40, [s.item for s in steps], w))
+
+
+def unsorted_instance(rng, n_items, n_elements):
+    """Items as callers may pass them: any order, repeats, some empty."""
+    return [rng.integers(0, n_elements, int(rng.integers(0, 30))) for _ in range(n_items)]
+
+
+@pytest.mark.parametrize("seed", range(60))
+def test_lazy_and_after_equal_naive_exactly_on_unsorted_items(seed):
+    rng = np.random.default_rng(300 + seed)
+    n_items, n_el = int(rng.integers(1, 30)), int(rng.integers(1, 120))
+    items = unsorted_instance(rng, n_items, n_el)
+    weights = [None, rng.integers(0, 3, n_el).astype(float), rng.random(n_el)][seed % 3]
+    cands = None if seed % 4 else sorted(set(rng.integers(0, n_items, n_items).tolist()))
+    groups = rng.integers(0, max(1, n_items // 2), n_items) if seed % 5 == 0 else None
+    k = int(rng.integers(1, n_items + 2))
+    kw = {"weights": weights, "candidates": cands, "groups": groups}
+    naive = greedy_naive(items, n_el, k, **kw)
+    key = lambda steps: [(s.item, s.gain, s.total) for s in steps]  # noqa: E731
+    assert key(greedy_lazy(items, n_el, k, **kw)) == key(naive)
+    # After forced picks: the naive greedy on the residual items, gains and totals exact.
+    forced = [int(i) for i in rng.choice(n_items, min(2, n_items), replace=False)]
+    steps = greedy_after(items, n_el, k, forced, **kw)
+    covered = np.zeros(n_el, dtype=bool)
+    total = 0.0
+    for s, f in zip(steps, forced[:k], strict=False):
+        a = np.unique(items[f])
+        w = np.ones(n_el) if weights is None else weights
+        assert (s.item, s.gain) == (f, float(w[a[~covered[a]]].sum()))
+        covered[a] = True
+        total += s.gain
+    used = set() if groups is None else {int(groups[f]) for f in forced}
+    pool = range(n_items) if cands is None else cands
+    rest = [i for i in pool if i not in forced and (groups is None or groups[i] not in used)]
+    residual = [np.unique(a)[~covered[np.unique(a)]] for a in items]
+    ref = greedy_naive(
+        residual, n_el, k - len(forced[:k]), weights=weights, candidates=rest, groups=groups
+    )
+    assert [(s.item, s.gain, s.total) for s in steps[len(forced[:k]) :]] == [
+        (s.item, s.gain, s.total + total) for s in ref
+    ]
+
+
+def farthest_fill_reference(feats, chosen, candidates, n):
+    """The fill rule written directly: all distances at once, the farthest rest each time."""
+    rest = [c for c in sorted(set(candidates)) if c not in set(chosen)]
+    out = []
+    while rest and len(out) < n:
+        picked = list(chosen) + out
+        if not picked:
+            d = -np.linalg.norm(feats[rest] - feats[rest].mean(0), axis=1)
+        else:
+            d = np.linalg.norm(feats[rest][:, None] - feats[picked][None], axis=2).min(1)
+        out.append(rest.pop(int(np.argmax(d))))
+    return out
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_farthest_fill_equals_reference(seed):
+    rng = np.random.default_rng(400 + seed)
+    n = int(rng.integers(1, 25))
+    feats = rng.normal(size=(n, int(rng.integers(1, 12))))
+    if seed % 3 == 0:
+        feats = np.round(feats)  # equal distances: ties go to the lowest index
+    chosen = [] if seed % 4 == 0 else rng.choice(n, int(rng.integers(1, n + 1)), replace=False)
+    chosen = [int(c) for c in chosen]
+    cands = sorted(set(rng.integers(0, n, n).tolist())) if seed % 2 else range(n)
+    m = int(rng.integers(0, n + 2))
+    assert farthest_fill(feats, chosen, cands, m) == farthest_fill_reference(
+        feats, chosen, cands, m
+    )
