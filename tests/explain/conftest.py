@@ -121,8 +121,13 @@ def make_run(
     picks: list[dict[str, Any]] = []
     if method in ("conmax3d", "pcm"):
         chosen = [s.item for s in steps[:k_eff]]
+        # The fill rule's frame descriptor: a tiny image (8x8-block means of the thumbnail),
+        # a few hundred numbers a frame like the pipeline's mean embeddings; the whole
+        # thumbnail (~9k numbers) made a 1000-frame run spend a minute in the fill.
+        b = min(8, h, w)
+        tiny = thumbs[:, : h // b * b, : w // b * b].reshape(n_frames, h // b, b, w // b, b, 3)
         filled = farthest_fill(
-            thumbs.reshape(n_frames, -1).astype(float), chosen, range(n_frames), k_eff - len(chosen)
+            tiny.mean((2, 4)).reshape(n_frames, -1), chosen, range(n_frames), k_eff - len(chosen)
         )
         seen: set[int] = set()
         for r, s in enumerate(steps[:k_eff]):
@@ -196,7 +201,11 @@ def make_run(
             frame_number=None,
             timestamp=None,
         )
-        Image.fromarray(frames[p["index"]]).save(out / "images" / names[p["index"]])
+        # Fast zlib level: the noisy frames hardly compress, and level 6 took longer than
+        # the report writer does on a 1000-frame run.
+        Image.fromarray(frames[p["index"]]).save(
+            out / "images" / names[p["index"]], compress_level=1
+        )
     (out / "image_list.txt").write_text("".join(p["name"] + "\n" for p in picks))
     artifacts = {}
     (out / "artifacts").mkdir(exist_ok=True)
