@@ -15,7 +15,6 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 import argparse
 import logging
 import sys
-import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -187,7 +186,7 @@ def cmd_select(a: argparse.Namespace) -> int:
     out = Path(a.out)
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out} exists and is not a folder")
-    check_output_folder(out, overwrite=a.overwrite)
+    check_output_folder(out, overwrite=a.overwrite, source=source)
     bars = _Bars(enabled=not a.quiet)
     sel = select(
         source,
@@ -204,12 +203,11 @@ def cmd_select(a: argparse.Namespace) -> int:
         max_frames=a.max_frames,
         progress=bars,
     )
-    sel.save(out, link=a.link, overwrite=a.overwrite)
-    if a.report:
-        t0 = time.perf_counter()
-        path = _write_report(out, ())
-        if path is not None:
-            log.info("report: %s (%.1fs)", path, time.perf_counter() - t0)
+    # The report is written into the temporary output, so an interrupt leaves no half output.
+    finish = (lambda tmp: _write_report(tmp, ())) if a.report else None
+    sel.save(out, link=a.link, overwrite=a.overwrite, finish=finish)
+    if a.report and (out / "report.html").is_file():
+        log.info("report: %s", out / "report.html")
     print(_summary(sel, out))
     return 0
 

@@ -13,6 +13,7 @@ import json
 import os
 import shutil
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -107,28 +108,96 @@ def selection_document(sel: Selection) -> dict[str, Any]:
     )
 
 
-def check_output_folder(out: Path, *, overwrite: bool = False) -> None:
-    """Refuse an output that is a file, or a non-empty folder without ``overwrite``.
+#: What a conmax3d output folder may hold; ``--overwrite`` replaces only such a folder.
+OUTPUT_ENTRIES: frozenset[str] = frozenset(
+    {
+        "selection.json",
+        "images",
+        "image_list.txt",
+        "poses_bounds.npy",
+        "transforms.json",
+        "artifacts",
+        "report.html",
+        "report",
+    }
+)
 
-    Cheap, so callers run it before minutes of work as well as just before writing.
+
+def input_extent(source: str | os.PathLike[str]) -> Path:
+    """The path the input occupies: the file for a video, else the folder it lives in.
+
+    A nerfstudio ``transforms*.json`` refers to images beside it, so its folder is the input.
     """
+    p = Path(source).resolve()
+    if p.is_file() and p.suffix.lower() == ".json":
+        return p.parent
+    return p
+
+
+def _is_previous_output(dest: Path) -> bool:
+    return (dest / "selection.json").is_file()
+
+
+def check_output_folder(
+    out: Path,
+    *,
+    overwrite: bool = False,
+    source: str | os.PathLike[str] | None = None,
+) -> None:
+    """Refuse an output that would lose data, before any work and again just before writing.
+
+    Refused: a file; an output that is, contains or lies inside the input (``source``);
+    the current folder or one above it; a non-empty folder without ``overwrite``; and, with
+    ``overwrite``, a folder that is not a previous conmax3d output (no selection.json, or an
+    entry conmax3d does not write): ``--overwrite`` never deletes anything else.
+
+    Raises:
+        InputError: The output would overwrite or delete something it must not.
+    """
+    dest = out.resolve()
     if out.exists() and not out.is_dir():
-        raise InputError(f"output {out} exists and is not a folder")
-    if out.is_dir() and any(out.iterdir()) and not overwrite:
+        raise InputError(f"output {out} exists and is not a folder: choose another --out")
+    if source is not None:
+        inp = input_extent(source)
+        if dest == inp or inp in dest.parents:
+            raise InputError(
+                f"output folder {out} lies inside the input {inp}: "
+                "choose another --out (the input is never written to)"
+            )
+        if dest in inp.parents:
+            raise InputError(
+                f"output folder {out} contains the input {inp}: "
+                "choose another --out (the input is never written to or deleted)"
+            )
+    if not out.is_dir():
+        return
+    cwd = Path.cwd().resolve()
+    if dest == cwd or dest in cwd.parents:
+        # Replacing it would leave the shell in a deleted folder.
+        raise InputError(
+            f"output folder {out} is or contains the current folder: give a new folder as --out"
+        )
+    if not any(out.iterdir()):
+        return
+    if not overwrite:
         raise InputError(f"output folder {out} exists and is not empty (use --overwrite)")
+    if not _is_previous_output(dest):
+        raise InputError(
+            f"output folder {out} is not a previous conmax3d output (no selection.json): "
+            "--overwrite only replaces those; choose another --out"
+        )
+    foreign = sorted(p.name for p in dest.iterdir() if p.name not in OUTPUT_ENTRIES)
+    if foreign:
+        raise InputError(
+            f"output folder {out} holds files conmax3d did not write ({', '.join(foreign[:3])}"
+            f"{', ...' if len(foreign) > 3 else ''}): --overwrite would delete them; "
+            "move them or choose another --out"
+        )
 
 
 def _check_destination(out: Path, sel: Selection, overwrite: bool) -> None:
-    root = Path(sel.frames.root).resolve()
-    root_dir = root if root.is_dir() else root.parent
-    dest = out.resolve()
-    if dest == root_dir or root_dir in dest.parents:
-        raise InputError(
-            f"output folder {out} lies inside the input {root_dir}: "
-            "choose another --out (the input is never written to)"
-        )
-    check_output_folder(out, overwrite=overwrite)
-    parent = dest.parent
+    check_output_folder(out, overwrite=overwrite, source=sel.frames.root)
+    parent = out.resolve().parent
     try:
         parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -165,18 +234,44 @@ def _write_extras(sel: Selection, tmp: Path) -> None:
         (tmp / "transforms.json").write_text(json.dumps(doc, indent=2))
 
 
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 def write_selection(
-    sel: Selection, out: Path, *, link: bool = False, overwrite: bool = False
+    sel: Selection,
+    out: Path,
+    *,
+    link: bool = False,
+    overwrite: bool = False,
+    finish: Callable[[Path], object] | None = None,
 ) -> Path:
     """Write the selection into ``out`` atomically and return ``out``.
 
+    Args:
+        sel: The selection.
+        out: Output folder: new, empty, or (with ``overwrite``) a previous conmax3d output.
+        link: Symlink the images instead of copying them.
+        overwrite: Replace a previous conmax3d output (never anything else).
+        finish: Called with the temporary folder once everything is written and before it
+            is moved into place (the CLI writes the report there), so that an interruption
+            at any point leaves either the old ``out`` or the complete new one.
+
     Raises:
-        InputError: ``out`` is not empty (without ``overwrite``), is inside the input,
-            or cannot be written.
+        InputError: ``out`` is not empty (without ``overwrite``), is not a previous output,
+            is, contains or lies inside the input, or cannot be written.
     """
     _check_destination(out, sel, overwrite)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.resolve().parent))
+    dest = out.resolve()
     try:
+        tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}.", suffix=".tmp", dir=dest.parent))
+    except OSError as exc:
+        raise InputError(f"cannot write output folder {out}: {exc.strerror or exc}") from None
+    try:
+        # mkdtemp makes a private (0700) folder; the output follows the umask like mkdir.
+        os.chmod(tmp, 0o777 & ~_umask())
         images = tmp / "images"
         images.mkdir()
         for i in sel.indices:
@@ -194,13 +289,20 @@ def write_selection(
             path = tmp / "artifacts" / f"{sel.result.method}.npz"
             np.savez_compressed(path, **arrays)  # type: ignore[arg-type]
         (tmp / "selection.json").write_text(json.dumps(sel.to_dict(), indent=2) + "\n")
-        if out.exists():
-            trash = out.resolve().parent / f".{out.name}.old-{os.getpid()}"
-            os.replace(out, trash)
-            os.replace(tmp, out)
+        if finish is not None:
+            finish(tmp)
+        if dest.exists():
+            # Checked again: only an empty folder or a previous output is replaced.
+            check_output_folder(dest, overwrite=overwrite, source=sel.frames.root)
+            trash = dest.parent / f".{dest.name}.old-{os.getpid()}"
+            os.replace(dest, trash)
+            os.replace(tmp, dest)
             shutil.rmtree(trash, ignore_errors=True)
         else:
-            os.replace(tmp, out)
+            os.replace(tmp, dest)
+    except OSError as exc:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise InputError(f"cannot write output folder {out}: {exc.strerror or exc}") from None
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -62,12 +63,20 @@ class Selection:
         return selection_document(self)
 
     def save(
-        self, out: str | os.PathLike[str], *, link: bool = False, overwrite: bool = False
+        self,
+        out: str | os.PathLike[str],
+        *,
+        link: bool = False,
+        overwrite: bool = False,
+        finish: Callable[[Path], object] | None = None,
     ) -> Path:
-        """Write selection.json, images/, image_list.txt and format extras into ``out``."""
+        """Write selection.json, images/, image_list.txt and format extras into ``out``.
+
+        See :func:`conmax3d.pipeline.outputs.write_selection`.
+        """
         from conmax3d.pipeline.outputs import write_selection
 
-        return write_selection(self, Path(out), link=link, overwrite=overwrite)
+        return write_selection(self, Path(out), link=link, overwrite=overwrite, finish=finish)
 
 
 def select(

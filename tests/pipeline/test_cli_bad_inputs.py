@@ -76,8 +76,11 @@ def test_existing_output_is_refused_unless_overwrite(tmp_path, capsys):
     rc, err = run(capsys, "select", str(tmp_path / "in"), "-k", "2", "--out", str(out), *FAST)
     assert rc == 1 and "--overwrite" in err
     assert (out / "keep.txt").read_text() == "precious"
+    # --overwrite replaces only a previous conmax3d output (tests/pipeline/test_overwrite_safety).
+    (out / "keep.txt").unlink()
+    assert select_fast(capsys, tmp_path / "in", 2, out)[0] == 0
     rc, _ = select_fast(capsys, tmp_path / "in", 2, out, "--overwrite")
-    assert rc == 0 and (out / "selection.json").exists() and not (out / "keep.txt").exists()
+    assert rc == 0 and (out / "selection.json").exists()
 
 
 def test_unwritable_output(tmp_path, capsys):
