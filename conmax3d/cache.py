@@ -3,7 +3,8 @@
 An entry is a ``.npz`` file keyed by a namespace (the stage) and a JSON-able key (the
 frame's content hash plus the stage's parameters), so that changing ``k`` or a later
 stage's parameter recomputes nothing upstream. Entries are written atomically
-(temporary file, then rename); an entry that fails to load is recomputed, never trusted.
+(temporary file, then rename) with the list of their arrays; an entry that fails to load or
+whose arrays do not match that list is removed and recomputed, never trusted.
 """
 
 from __future__ import annotations
@@ -23,6 +24,10 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 Arrays = dict[str, np.ndarray]
+
+#: Array of an entry listing its other arrays: an entry whose arrays do not match it (or
+#: that lacks it, such as an npz from elsewhere) is evicted and recomputed.
+_FIELDS = "__conmax3d_fields__"
 
 
 def default_cache_dir() -> Path:
@@ -66,9 +71,16 @@ class Cache:
             return None
         try:
             with np.load(p, allow_pickle=False) as z:
-                return {name: z[name] for name in z.files}
+                arrays = {name: z[name] for name in z.files}
+            fields = arrays.pop(_FIELDS, None)
+            if fields is None or fields.ndim != 1 or fields.dtype.kind != "U":
+                raise ValueError("not written by conmax3d (no list of its arrays)")
+            missing = sorted(set(fields.tolist()) - set(arrays))
+            if missing or len(fields) != len(arrays):
+                raise ValueError(f"its arrays do not match its list (missing {missing})")
+            return arrays
         except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as exc:
-            log.warning("cache entry %s is unreadable (%s); recomputing", p, exc)
+            log.warning("cache entry %s is unusable (%s); recomputing", p, exc)
             p.unlink(missing_ok=True)
             return None
 
@@ -79,7 +91,8 @@ class Cache:
             p.parent.mkdir(parents=True, exist_ok=True)
             fd, tmp = tempfile.mkstemp(dir=p.parent, suffix=".tmp")
             with os.fdopen(fd, "wb") as f:
-                np.savez(f, **arrays)  # type: ignore[arg-type]  # numpy stubs
+                listed = {**arrays, _FIELDS: np.array(sorted(arrays), dtype=str)}
+                np.savez(f, **listed)  # type: ignore[arg-type]  # numpy stubs
             os.replace(tmp, p)
         except OSError as exc:
             log.warning("could not write cache entry %s: %s", p, exc)

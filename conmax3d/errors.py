@@ -7,6 +7,7 @@ the CLI prints its message on one line and exits with status 1 (or 2 for
 
 from __future__ import annotations
 
+import math
 from collections.abc import Collection
 from typing import Any
 
@@ -51,8 +52,8 @@ def check_float(
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise _fail(name, value, "a number")
     value = float(value)
-    if value != value:
-        raise _fail(name, value, "a number, not NaN")
+    if not math.isfinite(value):  # NaN never compares, inf overflows later (--fps inf)
+        raise _fail(name, value, "a finite number, not NaN or infinity")
     if low is not None and (value <= low if low_open else value < low):
         raise _fail(name, value, f"a number {'>' if low_open else '>='} {low}")
     if high is not None and value > high:

@@ -227,7 +227,9 @@ def _write_extras(sel: Selection, tmp: Path) -> None:
         path = Path(meta["transforms"])
         doc = json.loads(path.read_text())
         by_file = {
-            (path.parent / f["file_path"]).resolve(): f["file_path"] for f in doc.get("frames", [])
+            (path.parent / f["file_path"]).resolve(): f["file_path"]
+            for f in doc.get("frames", [])
+            if isinstance(f, dict) and isinstance(f.get("file_path"), str) and f["file_path"]
         }
         names = [by_file.get(sel.frames.records[i].source_path.resolve()) for i in idx]
         doc["train_filenames"] = [n for n in names if n is not None]

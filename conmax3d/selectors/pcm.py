@@ -46,6 +46,7 @@ from conmax3d.selectors.sfm import (
     workspace_for,
 )
 from conmax3d.selectors.uniform import evenly_spaced
+from conmax3d.sources.colmap import COLMAP_READ_ERRORS
 
 if TYPE_CHECKING:
     from conmax3d.sources.base import FrameSet
@@ -146,7 +147,7 @@ class PCMSelector:
             t0 = time.perf_counter()
             try:
                 vis = read_model_visibility(model, frames)
-            except (RuntimeError, ValueError, OSError) as exc:  # a corrupt or foreign model
+            except COLMAP_READ_ERRORS as exc:  # a truncated, corrupt or foreign model
                 warnings.append(
                     f"could not read the COLMAP model {model} ({exc}); "
                     "running SfM on the frames instead"
@@ -214,8 +215,7 @@ class PCMSelector:
                 f"pcm: no frame adds new 3D points after {len(picks) - n_filled} "
                 f"picks; {n_filled} filled with evenly spaced frames"
             )
-        for w in warnings:
-            log.warning(w)
+        # select() logs result.warnings once; logging them here too printed each twice.
         pool_points = int(steps[-1].total) if steps else 0
         stats: dict[str, Any] = {
             "source": vis.source,

@@ -23,14 +23,12 @@ points, the same PCM picks); the reused workspace makes later runs identical.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import logging
 import shutil
 import struct
 import tempfile
 import time
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -39,6 +37,7 @@ import numpy as np
 
 from conmax3d.cache import key_digest
 from conmax3d.progress import ProgressCallback, no_progress, track
+from conmax3d.sources.colmap import quiet_colmap
 
 if TYPE_CHECKING:
     from conmax3d.sources.base import FrameSet
@@ -140,7 +139,8 @@ def read_model_visibility(model_dir: Path, frames: FrameSet) -> Visibility:
     """
     import pycolmap
 
-    rec = pycolmap.Reconstruction(str(model_dir))
+    with _quiet_colmap():
+        rec = pycolmap.Reconstruction(str(model_dir))
     lookup = _frame_lookup(frames)
     mapping: dict[int, int] = {}
     unmatched = 0
@@ -155,17 +155,8 @@ def read_model_visibility(model_dir: Path, frames: FrameSet) -> Visibility:
     return vis
 
 
-@contextlib.contextmanager
-def _quiet_colmap() -> Iterator[None]:
-    """Keep COLMAP's INFO and WARNING chatter (glog) off stderr while it runs; errors show."""
-    import pycolmap
-
-    old = pycolmap.logging.minloglevel
-    pycolmap.logging.minloglevel = 2
-    try:
-        yield
-    finally:
-        pycolmap.logging.minloglevel = old
+# COLMAP's glog lines show only with --debug (one rule, in the COLMAP source).
+_quiet_colmap = quiet_colmap
 
 
 @dataclass(frozen=True)

@@ -21,6 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from conmax3d.errors import InputError
+
 
 @dataclass(frozen=True)
 class Cameras:
@@ -116,8 +118,20 @@ class FrameSet:
         return self.size[1]
 
     def load(self, index: int) -> np.ndarray:
-        """Decode frame ``index`` as ``uint8 (H, W, 3)`` at the working resolution."""
-        return self.loader(self.records[index].path, self.size)
+        """Decode frame ``index`` as ``uint8 (H, W, 3)`` at the working resolution.
+
+        Raises:
+            InputError: The frame no longer decodes (sources check every frame when they
+                open, so the file changed or vanished during the run).
+        """
+        path = self.records[index].path
+        try:
+            return self.loader(path, self.size)
+        except (OSError, ValueError, SyntaxError, EOFError) as exc:
+            raise InputError(
+                f"frame {self.records[index].name} ({path}) no longer decodes ({exc}); "
+                "was it changed during the run? Run again"
+            ) from None
 
     def content_hash(self, index: int) -> str:
         """SHA-256 (hex) of the frame file's bytes: the frame's identity for the cache."""

@@ -17,7 +17,9 @@ warning says how many. A model without ``images.bin`` (poses) gives frames witho
 
 from __future__ import annotations
 
+import contextlib
 import logging
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -40,18 +42,53 @@ from conmax3d.sources.scene import (
 log = logging.getLogger(__name__)
 
 
+#: What pycolmap raises for a truncated or corrupt model (C++ exceptions mapped by pybind:
+#: ``std::out_of_range`` is an IndexError, a failed check a ValueError or RuntimeError).
+COLMAP_READ_ERRORS: tuple[type[BaseException], ...] = (
+    ValueError,
+    RuntimeError,
+    OSError,
+    IndexError,
+    KeyError,
+    MemoryError,
+)
+
+
+@contextlib.contextmanager
+def quiet_colmap() -> Iterator[None]:
+    """Keep COLMAP's glog lines off stderr unless conmax3d logs at DEBUG (``--debug``).
+
+    glog writes from C++ straight to the process's stderr, around Python's logging; what
+    matters to the user (a failed reconstruction, an unreadable model) is reported by the
+    Python code that sees the result, so the raw lines are only useful when debugging.
+    """
+    import pycolmap
+
+    old = pycolmap.logging.minloglevel
+    if not logging.getLogger("conmax3d").isEnabledFor(logging.DEBUG):
+        pycolmap.logging.minloglevel = 3  # FATAL only: nothing is printed before a crash
+    try:
+        yield
+    finally:
+        pycolmap.logging.minloglevel = old
+
+
 def read_model(sparse: Path) -> Any:
     """``pycolmap.Reconstruction`` of a model folder.
 
     Raises:
-        InputError: pycolmap cannot read it.
+        InputError: pycolmap cannot read it (missing, truncated or corrupt files).
     """
     import pycolmap
 
     try:
-        return pycolmap.Reconstruction(str(sparse))
-    except (ValueError, RuntimeError, OSError) as exc:
-        raise InputError(f"{sparse} is not a readable COLMAP model: {exc}") from None
+        with quiet_colmap():
+            return pycolmap.Reconstruction(str(sparse))
+    except COLMAP_READ_ERRORS as exc:
+        raise InputError(
+            f"{sparse} is not a readable COLMAP model ({type(exc).__name__}: {exc}): "
+            "it may be truncated; export it again"
+        ) from None
 
 
 def _match(files: list[Path], folder: Path, model_names: list[str]) -> dict[int, str]:

@@ -18,9 +18,13 @@ Every source decodes frames through :func:`read_rgb`, so all of them agree on th
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import re
+import warnings
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -33,6 +37,25 @@ IMAGE_EXTENSIONS: frozenset[str] = frozenset({".jpg", ".jpeg", ".png", ".tif", "
 ASPECT_TOLERANCE = 0.01
 
 _EXIF_ORIENTATION = 0x0112
+
+
+class FrameTooLarge(ValueError):
+    """An image larger than Pillow's decompression-bomb limit (``2 * MAX_IMAGE_PIXELS``)."""
+
+
+@contextlib.contextmanager
+def _open(path: str | Path) -> Iterator[Any]:
+    """``PIL.Image.open`` that turns a decompression bomb into :class:`FrameTooLarge`."""
+    from PIL import Image
+
+    try:
+        img = Image.open(path)
+    except Image.DecompressionBombError as exc:
+        raise FrameTooLarge(f"too large to decode safely ({exc})") from None
+    with img:
+        yield img
+
+
 _DIGITS = re.compile(r"(\d+)")
 
 
@@ -60,10 +83,28 @@ def natural_key(name: str) -> tuple[tuple[int, int | str], ...]:
 
 
 def _orientation(img: object) -> int:
-    try:
-        return int(img.getexif().get(_EXIF_ORIENTATION, 1))  # type: ignore[attr-defined]
-    except Exception:  # malformed EXIF must not make an otherwise good image unreadable
-        return 1
+    # Reading a PNG's EXIF decodes the whole image first: callers that need the decode
+    # checked call ``load()`` before this, so that the broad except below can only swallow
+    # malformed EXIF, never a failed decode.
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            value = int(img.getexif().get(_EXIF_ORIENTATION, 1))  # type: ignore[attr-defined]
+        except Exception:  # malformed EXIF must not make an otherwise good image unreadable
+            value = 1
+    for w in caught:  # Pillow's "Corrupt EXIF data": shown with --verbose/--debug only
+        log.debug("%s: %s", getattr(img, "filename", "image"), w.message)
+    return value
+
+
+@contextlib.contextmanager
+def _quiet_pillow() -> Iterator[None]:
+    """Route Pillow's warnings (corrupt EXIF, large images) to this module's debug log."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        yield
+    for w in caught:
+        log.debug("%s", w.message)
 
 
 def probe_size(path: str | Path) -> tuple[int, int]:
@@ -73,9 +114,8 @@ def probe_size(path: str | Path) -> tuple[int, int]:
         OSError: The file is not a readable image header (``PIL.UnidentifiedImageError`` is an
             ``OSError``).
     """
-    from PIL import Image
 
-    with Image.open(path) as img:
+    with _quiet_pillow(), _open(path) as img:
         w, h = img.size
         # Orientations 5-8 include a 90-degree turn.
         if _orientation(img) in (5, 6, 7, 8):
@@ -91,16 +131,16 @@ def verify_image(path: str | Path) -> tuple[int, int]:
     Raises:
         OSError, ValueError, SyntaxError: The file cannot be decoded.
     """
-    from PIL import Image
 
-    with Image.open(path) as img:
+    with _quiet_pillow(), _open(path) as img:
         w, h = img.size
-        swap = _orientation(img) in (5, 6, 7, 8)
         if img.format == "JPEG":
             # DCT-scaled decoding still reads every byte of entropy-coded data, so truncation
             # is detected at an eighth of the cost.
             img.draft("RGB", (max(1, w // 8), max(1, h // 8)))
         img.load()
+        # Only after load(): a PNG's getexif() would decode the image and hide the error.
+        swap = _orientation(img) in (5, 6, 7, 8)
     return (h, w) if swap else (w, h)
 
 
@@ -161,10 +201,11 @@ def read_rgb(path: str | Path, size: tuple[int, int] | None = None) -> np.ndarra
     """
     from PIL import Image, ImageOps
 
-    with Image.open(path) as img:
+    with _quiet_pillow(), _open(path) as img:
         if size is not None and img.format == "JPEG":
             w0, h0 = img.size
             tw, th = size
+            # JPEG EXIF lives in the header: reading it decodes nothing.
             if _orientation(img) in (5, 6, 7, 8):
                 tw, th = th, tw
             left, top, right, bottom = crop_box(w0, h0, tw / th)

@@ -28,6 +28,7 @@ from conmax3d.sources.base import FrameRecord, FrameSet, working_size
 from conmax3d.sources.imageio import (
     ASPECT_TOLERANCE,
     IMAGE_EXTENSIONS,
+    FrameTooLarge,
     is_image_file,
     natural_key,
     read_rgb,
@@ -36,7 +37,8 @@ from conmax3d.sources.imageio import (
 
 log = logging.getLogger(__name__)
 
-#: Exceptions Pillow raises for unreadable, truncated or corrupt files.
+#: Exceptions Pillow raises for unreadable, truncated or corrupt files (and
+#: :class:`~conmax3d.sources.imageio.FrameTooLarge`, a ``ValueError``, for bombs).
 DECODE_ERRORS: tuple[type[BaseException], ...] = (OSError, ValueError, SyntaxError, EOFError)
 
 
@@ -54,7 +56,13 @@ def target_size(width: int, height: int, long_side: int | None) -> tuple[int, in
 
 def list_images(folder: Path) -> list[Path]:
     """Image files directly in ``folder`` (not hidden), in natural order."""
-    files = [p for p in folder.iterdir() if not p.name.startswith(".") and is_image_file(p)]
+    # A dangling symlink is listed too, so that the scan skips it with a warning.
+    files = [
+        p
+        for p in folder.iterdir()
+        if not p.name.startswith(".")
+        and (is_image_file(p) or (p.is_symlink() and p.suffix.lower() in IMAGE_EXTENSIONS))
+    ]
     return sorted(files, key=lambda p: natural_key(p.name))
 
 
@@ -76,6 +84,10 @@ def scan_images(
         except DECODE_ERRORS as exc:
             log.debug("cannot decode %s: %s", p, exc)
             skipped.append(p.name)
+            if isinstance(exc, FileNotFoundError) and p.is_symlink():
+                log.warning("%s is a dangling symbolic link; skipped", p)
+            elif isinstance(exc, FrameTooLarge):
+                log.warning("%s: %s; skipped", p.name, exc)
             continue
         kept.append(i)
         sizes.append(size)

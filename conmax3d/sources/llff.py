@@ -46,7 +46,8 @@ def read_poses_bounds(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(c2w (N,4,4) OpenCV, hwf (N,3), near_far (N,2))`` from a ``poses_bounds.npy``.
 
     Raises:
-        InputError: The file is unreadable or not ``(N, 17)``.
+        InputError: The file is unreadable, not ``(N, 17)``, or has a non-positive
+            height, width or focal length.
     """
     try:
         arr = np.load(path, allow_pickle=False)
@@ -57,6 +58,12 @@ def read_poses_bounds(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     if not np.all(np.isfinite(arr)):
         raise InputError(f"{path} contains non-finite values")
     poses = arr[:, :15].reshape(-1, 3, 5)
+    bad = np.flatnonzero(np.any(poses[:, :, 4] <= 0, axis=1))
+    if bad.size:
+        raise InputError(
+            f"{path}: row {int(bad[0])} has height, width or focal length <= 0 "
+            f"({', '.join(f'{v:g}' for v in poses[bad[0], :, 4])}): fix or regenerate the file"
+        )
     return llff_to_opencv(poses), poses[:, :, 4].copy(), arr[:, 15:17].astype(np.float64)
 
 

@@ -12,6 +12,11 @@
   and is converted to OpenCV. Intrinsics ``fl_x, fl_y, cx, cy, w, h`` come from the frame or
   the top level (``camera_angle_x/y`` when a focal length is missing; ``fl_y = fl_x`` and a
   centred principal point when absent) and are scaled from ``w x h`` to the working size.
+  Focal lengths and angles must be positive numbers (angles below pi).
+* Rotations must be orthonormal: a uniform scale (a scene scale folded into the matrices)
+  is factored out of the 3x4 part with a warning; a shear, uneven scale or mirror is an
+  :class:`~conmax3d.errors.InputError` naming the frame. Frames whose ``file_path`` is not
+  a string are ignored with a warning; an invalid json says where it fails to parse.
 * A json with a ``"conmax3d_synthetic"`` entry (written by
   :func:`conmax3d.sources.synthetic.make_synthetic_scene`) gives kind ``"synthetic"``.
 """
@@ -43,14 +48,48 @@ GL_TO_CV = np.diag([1.0, -1.0, -1.0, 1.0])
 _SUFFIXES = (".png", ".jpg", ".jpeg", ".PNG", ".JPG", ".JPEG")
 
 
+#: A rotation whose columns are orthonormal to this (relative) tolerance is taken as is.
+ROTATION_TOLERANCE = 1e-3
+
+
 def _read_json(path: Path) -> dict[str, Any]:
     try:
-        data = json.loads(path.read_text())
+        text = path.read_text()
     except (OSError, ValueError) as exc:
-        raise InputError(f"{path} is not a readable json file: {exc}") from None
-    if not isinstance(data, dict) or not isinstance(data.get("frames"), list):
+        raise InputError(f"{path} cannot be read: {exc}") from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InputError(
+            f"{path} is not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})"
+        ) from None
+    except ValueError as exc:
+        raise InputError(f"{path} is not valid JSON ({exc})") from None
+    if not isinstance(data, dict):
+        raise InputError(
+            f"{path} holds a JSON {type(data).__name__}, not an object with a 'frames' list"
+        )
+    if not isinstance(data.get("frames"), list):
         raise InputError(f"{path} has no 'frames' list")
     return data
+
+
+def _frame_entries(data: dict[str, Any], where: Path) -> list[dict[str, Any]]:
+    """The frames with a usable ``file_path`` (a non-empty string); others are warned about."""
+    good = [f for f in data["frames"] if isinstance(f, dict) and _file_path(f) is not None]
+    if len(good) != len(data["frames"]):
+        log.warning(
+            "%s: %d of %d frames have no file_path string; ignored",
+            where,
+            len(data["frames"]) - len(good),
+            len(data["frames"]),
+        )
+    return good
+
+
+def _file_path(frame: dict[str, Any]) -> str | None:
+    v = frame.get("file_path")
+    return v if isinstance(v, str) and v else None
 
 
 def _resolve(base: Path, file_path: str) -> Path:
@@ -68,7 +107,7 @@ def _existing_fraction(path: Path) -> float:
         data = _read_json(path)
     except InputError:
         return 0.0
-    frames = [f for f in data["frames"] if isinstance(f, dict) and "file_path" in f]
+    frames = [f for f in data["frames"] if isinstance(f, dict) and _file_path(f) is not None]
     if not frames:
         return 0.0
     return sum(_resolve(path.parent, str(f["file_path"])).is_file() for f in frames) / len(frames)
@@ -95,6 +134,7 @@ def find_transforms(root: Path, transforms: str | Path | None = None) -> Path:
     scores = [(_existing_fraction(c), -i) for i, c in enumerate(cands)]
     best = max(range(len(cands)), key=lambda i: scores[i])
     if scores[best][0] == 0.0:
+        _read_json(cands[0])  # an invalid file says so, rather than "images do not exist"
         names = ", ".join(c.name for c in cands)
         raise InputError(f"{root}: the images listed in {names} do not exist")
     if best != 0:
@@ -112,21 +152,65 @@ def _intrinsics(
     def get(key: str) -> Any:
         return frame.get(key, top.get(key))
 
-    w = float(get("w") or image_size[0])
-    h = float(get("h") or image_size[1])
-    fx, fy = get("fl_x"), get("fl_y")
-    if fx is None and get("camera_angle_x") is not None:
-        fx = 0.5 * w / math.tan(0.5 * float(get("camera_angle_x")))
-    if fy is None and get("camera_angle_y") is not None:
-        fy = 0.5 * h / math.tan(0.5 * float(get("camera_angle_y")))
+    def num(key: str, *, positive: bool = True, high: float = math.inf) -> float | None:
+        v = get(key)
+        if v is None:
+            return None
+        ok = isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+        if not ok or (positive and v <= 0) or v >= high:
+            want = f"a number in (0, {high:g})" if high < math.inf else "a positive number"
+            raise InputError(f"{key}={v!r} is not {want}")
+        return float(v)
+
+    w = num("w") or float(image_size[0])
+    h = num("h") or float(image_size[1])
+    fx, fy = num("fl_x"), num("fl_y")
+    if fx is None and (ax := num("camera_angle_x", high=math.pi)) is not None:
+        fx = 0.5 * w / math.tan(0.5 * ax)
+    if fy is None and (ay := num("camera_angle_y", high=math.pi)) is not None:
+        fy = 0.5 * h / math.tan(0.5 * ay)
     if fx is None and fy is None:
-        raise InputError("transforms json has no focal length (fl_x / camera_angle_x)")
-    fx = float(fx if fx is not None else fy)
+        raise InputError("no focal length (fl_x / camera_angle_x)")
+    fx = float(fx if fx is not None else fy)  # type: ignore[arg-type]
     fy = float(fy if fy is not None else fx)
-    cx = float(get("cx") if get("cx") is not None else w / 2.0)
-    cy = float(get("cy") if get("cy") is not None else h / 2.0)
+    cx = num("cx", positive=False)
+    cy = num("cy", positive=False)
+    cx = w / 2.0 if cx is None else cx
+    cy = h / 2.0 if cy is None else cy
     K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
     return K, (w, h)
+
+
+def _unscaled(m: np.ndarray, where: str) -> tuple[np.ndarray, float]:
+    """``(m with a uniform scale factored out of its 3x4 part, the scale)``.
+
+    A scene scale folded into ``transform_matrix`` makes every rotation column ``s`` long;
+    dividing the whole ``[sR | t]`` by ``s`` gives the camera in the unscaled world (its
+    translation scaled the same way). A shear, unequal column lengths or a mirrored
+    frame cannot be repaired.
+
+    Raises:
+        InputError: The rotation is not a uniformly scaled rotation.
+    """
+    r = m[:3, :3]
+    det = float(np.linalg.det(r))
+    if not det > 0:
+        raise InputError(
+            f"{where}: transform_matrix rotation has determinant {det:.3g} (mirrored or "
+            "degenerate axes): not a camera pose"
+        )
+    scale = det ** (1.0 / 3.0)
+    gram = (r.T @ r) / scale**2
+    if np.abs(gram - np.eye(3)).max() > 10 * ROTATION_TOLERANCE:
+        norms = ", ".join(f"{v:.3g}" for v in np.linalg.norm(r, axis=0))
+        raise InputError(
+            f"{where}: transform_matrix rotation is not orthonormal (column norms {norms}, "
+            "sheared or scaled unevenly): fix the poses"
+        )
+    out = m.copy()
+    if abs(scale - 1.0) > ROTATION_TOLERANCE:
+        out[:3, :] = m[:3, :] / scale
+    return out, scale
 
 
 @SOURCES.register("nerfstudio")
@@ -153,7 +237,7 @@ def open_nerfstudio(
     jpath = find_transforms(root, transforms)
     data = _read_json(jpath)
     base = jpath.parent
-    frames = [f for f in data["frames"] if isinstance(f, dict) and "file_path" in f]
+    frames = _frame_entries(data, jpath)
     frames.sort(key=lambda f: natural_key(os.path.normpath(str(f["file_path"]))))
     paths = [_resolve(base, str(f["file_path"])) for f in frames]
     missing = [str(f["file_path"]) for f, p in zip(frames, paths, strict=True) if not p.is_file()]
@@ -173,6 +257,7 @@ def open_nerfstudio(
 
     c2w = np.zeros((len(kept), 4, 4))
     K = np.zeros((len(kept), 3, 3))
+    scales = np.ones(len(kept))
     for j, i in enumerate(kept):
         try:
             m = np.asarray(frames[i]["transform_matrix"], dtype=np.float64)
@@ -184,12 +269,24 @@ def open_nerfstudio(
             m = np.vstack([m, [0.0, 0.0, 0.0, 1.0]])
         if m.shape != (4, 4) or not np.all(np.isfinite(m)):
             raise InputError(f"{jpath}: frame {frames[i]['file_path']} has a bad transform_matrix")
+        m, scales[j] = _unscaled(m, f"{jpath}: frame {frames[i]['file_path']}")
         c2w[j] = m @ GL_TO_CV
-        k, (w, h) = _intrinsics(frames[i], data, sizes[kept_local[j]])
+        try:
+            k, (w, h) = _intrinsics(frames[i], data, sizes[kept_local[j]])
+        except InputError as exc:
+            raise InputError(f"{jpath}: frame {frames[i]['file_path']}: {exc}") from None
         K[j] = k
         K[j, 0, :] *= size[0] / w
         K[j, 1, :] *= size[1] / h
 
+    if np.any(np.abs(scales - 1.0) > ROTATION_TOLERANCE):
+        log.warning(
+            "%s: transform_matrix rotations are scaled by %.3g to %.3g (a scene scale folded "
+            "into the poses); the scale is factored out of rotation and translation",
+            jpath,
+            scales.min(),
+            scales.max(),
+        )
     names = [paths[i].name for i in kept]
     if len(set(names)) != len(names):
         names = [Path(os.path.relpath(paths[i], base)).as_posix().replace("/", "_") for i in kept]

@@ -54,7 +54,7 @@ log = logging.getLogger(__name__)
 VIDEO_EXTENSIONS: frozenset[str] = frozenset({".mp4", ".mov", ".avi", ".mkv", ".webm", ".m4v"})
 
 #: Bump when the extraction rules change, so that old cache folders are not reused.
-_EXTRACT_VERSION = 2
+_EXTRACT_VERSION = 3
 _DONE = "done.json"
 
 
@@ -76,8 +76,14 @@ def _load_done(folder: Path) -> dict[str, Any] | None:
         done = json.loads((folder / _DONE).read_text())
         if done.get("version") != _EXTRACT_VERSION:
             return None
-        if not all((folder / r["name"]).is_file() for r in done["records"]):
-            return None
+        # Every frame is checked against the hash recorded when it was written (a decoded,
+        # re-encoded frame): a truncated or altered file makes the folder stale.
+        for r in done["records"]:
+            if file_sha256(folder / r["name"]) != r["sha256"]:
+                log.warning(
+                    "%s: extracted frame %s is damaged; extracting again", folder, r["name"]
+                )
+                return None
         return done
     except (OSError, ValueError, KeyError, TypeError):
         return None
@@ -103,6 +109,7 @@ def _frame_set(video: Path, folder: Path, done: dict[str, Any]) -> FrameSet:
         size=tuple(done["size"]),
         loader=read_rgb,
         meta=meta,
+        _hashes={i: r["sha256"] for i, r in enumerate(done["records"])},
     )
 
 
@@ -250,7 +257,14 @@ def _extract(
                     img, size = _upright(frame, long_side, size)
                     name = f"frame_{index:06d}.png"
                     img.save(out / name, compress_level=3)
-                    records.append({"name": name, "frame_number": index, "timestamp": t})
+                    records.append(
+                        {
+                            "name": name,
+                            "frame_number": index,
+                            "timestamp": t,
+                            "sha256": file_sha256(out / name),
+                        }
+                    )
             if total and index % 16 == 0:
                 progress("video", min(index, total), total)
             if max_frames is not None and len(records) >= max_frames:
@@ -330,8 +344,14 @@ def open_video(
         log.info("%s: reusing %d extracted frames in %s", video, len(done["records"]), folder)
         return _frame_set(video, folder, done)
 
-    base.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=base, prefix=f".{folder.name}.tmp-"))
+    try:
+        base.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(dir=base, prefix=f".{folder.name}.tmp-"))
+    except OSError as exc:
+        raise InputError(
+            f"cannot use the cache folder {root} for the video frames ({exc.strerror or exc}): "
+            "give a writable folder as --cache"
+        ) from None
     try:
         done = _extract(
             video,
