@@ -25,6 +25,10 @@ from conmax3d.errors import ConMax3DError, UsageError
 log = logging.getLogger("conmax3d")
 
 
+#: What a stage's bar counts (every other stage counts frames).
+_UNITS = {"train": "it", "bench": "run", "report": "step"}
+
+
 class _Bars:
     """Turns progress callbacks into tqdm bars, one per stage."""
 
@@ -42,7 +46,7 @@ class _Bars:
             bar = self.bars[stage] = tqdm(
                 total=total,
                 desc=f"{stage:>8}",
-                unit="frame",
+                unit=_UNITS.get(stage, "frame"),
                 leave=True,
                 dynamic_ncols=True,
                 file=sys.stderr,

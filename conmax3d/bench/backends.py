@@ -74,6 +74,16 @@ class SplatCPU:
     def params(self) -> dict[str, Any]:
         return {k: v for k, v in asdict(self).items() if k != "name"}
 
+    def check(self) -> list[str]:
+        """Problems that would stop a training (the compiled rasterizer: g++, ninja)."""
+        from conmax3d.bench import raster
+
+        try:
+            raster.load_extension()  # built once and cached; the build is needed anyway
+        except ConMax3DError as exc:
+            return [str(exc).splitlines()[0]]
+        return []
+
     def fit_render(self, scene: ReconScene, ctx: TrainContext) -> Reconstruction:
         from conmax3d.bench import raster
 
@@ -146,6 +156,21 @@ class GsplatCUDA:
 
     def params(self) -> dict[str, Any]:
         return {k: v for k, v in asdict(self).items() if k != "name"}
+
+    def check(self) -> list[str]:
+        """Problems that would stop a training (gsplat installed, a CUDA GPU)."""
+        import importlib.util
+
+        import torch
+
+        problems = []
+        if importlib.util.find_spec("gsplat") is None:
+            problems.append("gsplat backend needs the gsplat package (pip install gsplat)")
+        if not torch.cuda.is_available():
+            problems.append(
+                "gsplat backend needs a CUDA GPU (torch sees none); use backend 'splat-cpu'"
+            )
+        return problems
 
     def fit_render(self, scene: ReconScene, ctx: TrainContext) -> Reconstruction:
         import torch

@@ -86,3 +86,6 @@ class Backend(Protocol):
     def fit_render(self, scene: ReconScene, ctx: TrainContext) -> Reconstruction: ...
 
     def params(self) -> dict[str, Any]: ...
+
+    # Optional: ``check() -> list[str]``, the problems (missing compiler, GPU, package) that
+    # would stop a training; run_bench calls it before the first run when it exists.

@@ -129,6 +129,45 @@ def _is_done(folder: Path, settings: dict[str, Any]) -> bool:
     return True
 
 
+def preflight(config: BenchConfig, backend: Backend, results_dir: Path) -> None:
+    """Check every requirement of ``config`` before the first run: minutes of training must
+    not end in a missing file.
+
+    Checked: the LPIPS weights of ``config.lpips`` (present and with the expected hash),
+    the backend's own requirements (its ``check()``: compiler, CUDA, packages), and that
+    every scene exists and is a readable kind of input.
+
+    Raises:
+        ConMax3DError: One line listing every problem found.
+    """
+    from conmax3d.bench.lpips import load_weights
+    from conmax3d.sources import detect_kind
+
+    problems: list[str] = []
+    for net in config.lpips:
+        try:
+            load_weights(net)
+        except ConMax3DError as exc:
+            problems.append(str(exc))
+    check = getattr(backend, "check", None)
+    if callable(check):
+        problems += list(check())
+    for scene in config.scenes:
+        if scene.startswith(SYNTHETIC_PREFIX):
+            continue  # generated into the results folder
+        path = resolve_scene(scene, config.data_dir, results_dir)
+        if not path.exists():
+            where = "" if Path(scene).is_absolute() else " (set --data-dir or $CONMAX3D_DATA)"
+            problems.append(f"scene {scene}: {path} does not exist{where}")
+            continue
+        try:
+            detect_kind(path)
+        except ConMax3DError as exc:
+            problems.append(f"scene {scene}: {exc}")
+    if problems:
+        raise ConMax3DError("cannot start the benchmark: " + "; ".join(problems))
+
+
 def run_bench(
     config: BenchConfig,
     results_dir: str | os.PathLike[str],
@@ -138,6 +177,8 @@ def run_bench(
     backend: Backend | None = None,
 ) -> list[Path]:
     """Run the benchmark and return the folders of every planned run, in plan order.
+
+    Before the first run, :func:`preflight` checks the weights, backend and scenes.
 
     A run is skipped when its ``metrics.json`` exists and was made with the same settings
     (resolution, iterations, backend and selector parameters...; see :func:`run_settings`);
@@ -178,6 +219,8 @@ def run_bench(
     runs = plan_runs(config)
     settings = {m: run_settings(config, backend, m) for m in config.methods}
     todo = [r for r in runs if overwrite or not _is_done(r.folder(root), settings[r.method])]
+    if todo:
+        preflight(config, backend, root)
     log.info("benchmark: %d runs, %d to do", len(runs), len(todo))
     done = 0
     cb("bench", 0, len(todo))
