@@ -48,6 +48,9 @@ from conmax3d.selectors.sfm import (
 from conmax3d.selectors.uniform import evenly_spaced
 from conmax3d.sources.colmap import COLMAP_READ_ERRORS
 
+#: A model that cannot be read makes pcm run SfM on the frames instead (with a warning).
+MODEL_ERRORS: tuple[type[BaseException], ...] = (InputError, *COLMAP_READ_ERRORS)
+
 if TYPE_CHECKING:
     from conmax3d.sources.base import FrameSet
 
@@ -147,7 +150,7 @@ class PCMSelector:
             t0 = time.perf_counter()
             try:
                 vis = read_model_visibility(model, frames)
-            except COLMAP_READ_ERRORS as exc:  # a truncated, corrupt or foreign model
+            except MODEL_ERRORS as exc:  # a truncated, corrupt or foreign model
                 warnings.append(
                     f"could not read the COLMAP model {model} ({exc}); "
                     "running SfM on the frames instead"

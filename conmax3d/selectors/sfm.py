@@ -37,7 +37,7 @@ import numpy as np
 
 from conmax3d.cache import key_digest
 from conmax3d.progress import ProgressCallback, no_progress, track
-from conmax3d.sources.colmap import quiet_colmap
+from conmax3d.sources.colmap import quiet_colmap, read_model
 
 if TYPE_CHECKING:
     from conmax3d.sources.base import FrameSet
@@ -137,10 +137,8 @@ def read_model_visibility(model_dir: Path, frames: FrameSet) -> Visibility:
     Model images are matched to frames by file name (see the module docstring); model images
     that match no frame are counted in ``info["unmatched_model_images"]``.
     """
-    import pycolmap
 
-    with _quiet_colmap():
-        rec = pycolmap.Reconstruction(str(model_dir))
+    rec = read_model(Path(model_dir))
     lookup = _frame_lookup(frames)
     mapping: dict[int, int] = {}
     unmatched = 0

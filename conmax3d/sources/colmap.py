@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import struct
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -73,6 +74,59 @@ def quiet_colmap() -> Iterator[None]:
         pycolmap.logging.minloglevel = old
 
 
+def _walk_images_bin(data: bytes) -> int:
+    """End offset of the records of an ``images.bin`` (raises on a short file)."""
+    (n,) = struct.unpack_from("<Q", data, 0)
+    at = 8
+    for _ in range(n):
+        at += 4 + 7 * 8 + 4
+        end = data.index(b"\0", at)  # the name; ValueError when cut off
+        (n2d,) = struct.unpack_from("<Q", data, end + 1)
+        at = end + 1 + 8 + 24 * n2d
+        if at > len(data):
+            raise ValueError("cut off in a points2D list")
+    return at
+
+
+def _walk_points3d_bin(data: bytes) -> int:
+    """End offset of the records of a ``points3D.bin`` (raises on a short file)."""
+    (n,) = struct.unpack_from("<Q", data, 0)
+    at = 8
+    for _ in range(n):
+        (track,) = struct.unpack_from("<Q", data, at + 8 + 24 + 3 + 8)
+        at += 8 + 24 + 3 + 8 + 8 + 8 * track
+        if at > len(data):
+            raise ValueError("cut off in a track")
+    return at
+
+
+def check_model_files(sparse: Path) -> None:
+    """Walk the record structure of ``images.bin`` and ``points3D.bin`` before pycolmap reads
+    them: pycolmap reads past the end of a truncated file as zeros or garbage, which can
+    mean a random index error or minutes spent growing a track of garbage length.
+
+    Raises:
+        InputError: A file is cut off or has bytes after its last record.
+    """
+    for name, walk in (("images.bin", _walk_images_bin), ("points3D.bin", _walk_points3d_bin)):
+        path = sparse / name
+        if not path.is_file():
+            continue
+        try:
+            data = path.read_bytes()
+            end = walk(data)
+        except (OSError, ValueError, struct.error) as exc:
+            raise InputError(
+                f"{sparse} is not a readable COLMAP model: {name} is truncated or corrupt "
+                f"({exc}); export it again"
+            ) from None
+        if end != len(data):
+            raise InputError(
+                f"{sparse} is not a readable COLMAP model: {name} has {len(data) - end} bytes "
+                "after its last record; export it again"
+            )
+
+
 def read_model(sparse: Path) -> Any:
     """``pycolmap.Reconstruction`` of a model folder.
 
@@ -81,6 +135,7 @@ def read_model(sparse: Path) -> Any:
     """
     import pycolmap
 
+    check_model_files(sparse)
     try:
         with quiet_colmap():
             return pycolmap.Reconstruction(str(sparse))
@@ -201,9 +256,22 @@ def open_colmap(
                 w2c[:3, :] = (pose() if callable(pose) else pose).matrix()
                 c2w[i] = np.linalg.inv(w2c)
                 cam = rec.cameras[im.camera_id]
+                K[i] = cam.calibration_matrix()
+                # A truncated cameras.bin reads without error but with garbage or zeros.
+                if not (
+                    cam.width > 0
+                    and cam.height > 0
+                    and np.all(np.isfinite(K[i]))
+                    and K[i, 0, 0] > 0
+                    and K[i, 1, 1] > 0
+                ):
+                    raise InputError(
+                        f"{sparse} is not a readable COLMAP model: camera {im.camera_id} has "
+                        f"size {cam.width}x{cam.height} and focal lengths "
+                        f"{K[i, 0, 0]:.3g}, {K[i, 1, 1]:.3g}; it may be truncated; export it again"
+                    )
                 if i == 0:
                     check_aspect(root, native, (cam.width, cam.height))
-                K[i] = cam.calibration_matrix()
                 K[i, 0, :] *= size[0] / cam.width
                 K[i, 1, :] *= size[1] / cam.height
             cameras = Cameras(
