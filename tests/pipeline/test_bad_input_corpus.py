@@ -18,6 +18,7 @@ import json
 import os
 import re
 import struct
+import warnings
 import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -47,6 +48,7 @@ class Case:
     out: Path | None = None
     cwd: Path | None = None
     before: Callable[[], None] | None = None  # run before the checked command
+    absent: str | None = None  # text that must not be printed
 
 
 CASES: dict[str, Callable[[Path], Case]] = {}
@@ -102,10 +104,16 @@ def png_claiming(width: int, height: int) -> bytes:
     return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", idat) + chunk(b"IEND", b"")
 
 
-def png_with_bad_exif() -> bytes:
-    good = png_bytes()
-    end = good.rindex(b"IEND") - 4
-    return good[:end] + chunk(b"eXIf", b"MM\x00*garbage-not-a-tiff") + good[end:]
+def jpeg_with_bad_exif() -> bytes:
+    """A JPEG whose EXIF tags point past the end of the data (Pillow warns "Corrupt EXIF")."""
+    import io
+
+    tiff = b"MM\x00\x2a\x00\x00\x00\x08" + struct.pack(">H", 2)
+    tiff += struct.pack(">HHII", 0x010F, 2, 64, 0x00FFFFFF) + struct.pack(">HHHH", 0x0112, 3, 1, 0)
+    arr = (np.random.default_rng(0).random((64, 96, 3)) * 255).astype(np.uint8)
+    buf = io.BytesIO()
+    Image.fromarray(arr).save(buf, "JPEG", exif=b"Exif\x00\x00" + tiff + b"\0\0\0\0")
+    return buf.getvalue()
 
 
 def corrupt_idat(seed: int = 0) -> bytes:
@@ -239,8 +247,10 @@ def decompression_bomb(tmp: Path) -> Case:
 
 
 @case
-def png_with_corrupt_exif(tmp: Path) -> Case:
-    return images_case(tmp, {"IMG_9.png": png_with_bad_exif()}, 0, None)
+def jpeg_with_corrupt_exif(tmp: Path) -> Case:
+    c = images_case(tmp, {"IMG_9.jpg": jpeg_with_bad_exif()}, 0, None)
+    c.absent = "EXIF"  # Pillow's warning goes to the debug log, not to stderr
+    return c
 
 
 @case
@@ -733,14 +743,22 @@ def run_case(tmp: Path, name: str) -> tuple[int, str]:
             os.chdir(c.cwd)
         if c.before is not None:
             c.before()
-        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        # Python warnings reach stderr in a real run; pytest would capture them instead.
+        with (
+            contextlib.redirect_stderr(err),
+            contextlib.redirect_stdout(io.StringIO()),
+            warnings.catch_warnings(record=True) as caught,
+        ):
+            warnings.simplefilter("always")
             rc = main(["--quiet", *c.args])
     finally:
         os.chdir(old)
-    text = err.getvalue()
+    shown = [w for w in caught if not issubclass(w.category, ResourceWarning)]
+    text = err.getvalue() + "".join(f"{w.category.__name__}: {w.message}\n" for w in shown)
     assert rc == c.rc, f"{name}: exit {rc}, expected {c.rc}: {text}"
     assert "Traceback" not in text, f"{name}: traceback printed: {text}"
     assert not UNHANDLED.search(text), f"{name}: unhandled exception: {text}"
+    assert c.absent is None or c.absent not in text, f"{name}: {c.absent!r} printed: {text}"
     errors = [ln for ln in text.splitlines() if ln.startswith("conmax3d: error:")]
     if rc != 0:
         assert len(errors) == 1, f"{name}: expected one error line: {text}"
@@ -750,8 +768,10 @@ def run_case(tmp: Path, name: str) -> tuple[int, str]:
         assert c.message is None or c.message in text, f"{name}: no {c.message!r} in {text}"
         assert c.out is not None and (c.out / "selection.json").is_file()
         for img in (c.out / "images").iterdir():
-            with Image.open(img) as im:
-                im.load()  # an output never holds a frame that does not decode
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # the corrupt-EXIF case's copy warns again
+                with Image.open(img) as im:
+                    im.load()  # an output never holds a frame that does not decode
     for p, d in digests.items():
         assert _tree_digest(p) == d, f"{name}: the input {p} was changed"
     out = c.out
