@@ -208,12 +208,26 @@ def cmd_select(a: argparse.Namespace) -> int:
         progress=bars,
     )
     # The report is written into the temporary output, so an interrupt leaves no half output.
-    finish = (lambda tmp: _write_report(tmp, ())) if a.report else None
+    finish = _report_into if a.report else None
     sel.save(out, link=a.link, overwrite=a.overwrite, finish=finish)
     if a.report and (out / "report.html").is_file():
         log.info("report: %s", out / "report.html")
     print(_summary(sel, out))
     return 0
+
+
+def _report_into(tmp: Path) -> None:
+    """Write the report into a not yet published output; a failing report costs only itself."""
+    import shutil
+
+    try:
+        _write_report(tmp, ())
+    except Exception as exc:  # the selection is still worth saving
+        log.warning(
+            "report not written (%s: %s); run `conmax3d report` later", type(exc).__name__, exc
+        )
+        (tmp / "report.html").unlink(missing_ok=True)
+        shutil.rmtree(tmp / "report", ignore_errors=True)
 
 
 def _write_report(run_dir: Path, explain: Sequence[str]) -> Path | None:

@@ -139,3 +139,22 @@ def test_output_inside_or_equal_to_input_is_refused(tree_digest, tmp_path, capsy
     rc, err = select_fast(capsys, tmp_path / "in", 2, out, "--overwrite")
     assert rc == 1 and "inside the input" in err
     assert tree_digest(tmp_path / "in") == before
+
+
+def test_failing_report_still_saves_the_selection(tmp_path, capsys, monkeypatch):
+    import conmax3d.explain as explain
+
+    def broken(run_dir, **kw):
+        (Path(run_dir) / "report").mkdir()
+        (Path(run_dir) / "report.html").write_text("<half")
+        raise RuntimeError("figure failed")
+
+    monkeypatch.setattr(explain, "write_report", broken)
+    write_images(tmp_path / "in", 3)
+    out = tmp_path / "o"
+    args = ["select", str(tmp_path / "in"), "-k", "2", "--out", str(out), "--method", "uniform"]
+    rc = main(["--quiet", *args])
+    err = capsys.readouterr().err
+    assert rc == 0 and "report not written (RuntimeError: figure failed)" in err
+    assert (out / "selection.json").is_file()
+    assert not (out / "report.html").exists() and not (out / "report").exists()
