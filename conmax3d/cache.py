@@ -21,6 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from conmax3d.errors import InputError
+
 log = logging.getLogger(__name__)
 
 Arrays = dict[str, np.ndarray]
@@ -51,6 +53,9 @@ class Cache:
     Args:
         root: Cache folder (created on first write).
 
+    Raises:
+        InputError: ``root`` exists and is not a folder.
+
     Attributes:
         hits: Entries served from disk since creation.
         misses: Entries computed since creation.
@@ -58,6 +63,11 @@ class Cache:
 
     def __init__(self, root: str | os.PathLike[str]) -> None:
         self.root = Path(root)
+        if self.root.exists() and not self.root.is_dir():
+            # Otherwise every entry would fail to write, each with its own warning.
+            raise InputError(
+                f"cache folder {self.root} is not a folder: give a folder as --cache, or --no-cache"
+            )
         self.hits = 0
         self.misses = 0
 

@@ -410,6 +410,17 @@ def video_cache_is_a_file(tmp: Path) -> Case:
 
 
 @case
+def image_cache_is_a_file(tmp: Path) -> Case:
+    write_images(tmp / "in", 3)
+    (tmp / "cachefile").write_text("x")
+    extra = ("--method", "conmax3d", "--embedder", "color", "--cache", str(tmp / "cachefile"))
+    args = select_args(tmp / "in", tmp / "out", *extra)
+    return Case(
+        args, 1, "is not a folder: give a folder as --cache", [tmp / "in", tmp / "cachefile"]
+    )
+
+
+@case
 def damaged_extracted_video_frame(tmp: Path) -> Case:
     clip = write_video(tmp / "clip.mp4", n=12)
     cache = tmp / "cache"
