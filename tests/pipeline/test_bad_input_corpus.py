@@ -802,3 +802,12 @@ def run_case(tmp: Path, name: str) -> tuple[int, str]:
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_bad_input_corpus(tmp_path, name):
     run_case(tmp_path, name)
+
+
+def test_pcm_warning_is_printed_once(tmp_path, capsys):
+    # The synthetic model's points have no observations: pcm fills every pick and warns.
+    root = colmap_scene(tmp_path)
+    args = select_args(root, tmp_path / "out", "--method", "pcm", k=3)
+    assert main(["--quiet", *args]) == 0
+    err = capsys.readouterr().err
+    assert err.count("pcm: no frame adds new 3D points") == 1, err
