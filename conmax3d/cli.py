@@ -15,7 +15,6 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 import argparse
 import logging
 import sys
-import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -24,6 +23,10 @@ from conmax3d._version import __version__
 from conmax3d.errors import ConMax3DError, UsageError
 
 log = logging.getLogger("conmax3d")
+
+
+#: What a stage's bar counts (every other stage counts frames).
+_UNITS = {"train": "it", "bench": "run", "report": "step"}
 
 
 class _Bars:
@@ -43,7 +46,7 @@ class _Bars:
             bar = self.bars[stage] = tqdm(
                 total=total,
                 desc=f"{stage:>8}",
-                unit="frame",
+                unit=_UNITS.get(stage, "frame"),
                 leave=True,
                 dynamic_ncols=True,
                 file=sys.stderr,
@@ -187,7 +190,7 @@ def cmd_select(a: argparse.Namespace) -> int:
     out = Path(a.out)
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out} exists and is not a folder")
-    check_output_folder(out, overwrite=a.overwrite)
+    check_output_folder(out, overwrite=a.overwrite, source=source)
     bars = _Bars(enabled=not a.quiet)
     sel = select(
         source,
@@ -204,14 +207,27 @@ def cmd_select(a: argparse.Namespace) -> int:
         max_frames=a.max_frames,
         progress=bars,
     )
-    sel.save(out, link=a.link, overwrite=a.overwrite)
-    if a.report:
-        t0 = time.perf_counter()
-        path = _write_report(out, ())
-        if path is not None:
-            log.info("report: %s (%.1fs)", path, time.perf_counter() - t0)
+    # The report is written into the temporary output, so an interrupt leaves no half output.
+    finish = _report_into if a.report else None
+    sel.save(out, link=a.link, overwrite=a.overwrite, finish=finish)
+    if a.report and (out / "report.html").is_file():
+        log.info("report: %s", out / "report.html")
     print(_summary(sel, out))
     return 0
+
+
+def _report_into(tmp: Path) -> None:
+    """Write the report into a not yet published output; a failing report costs only itself."""
+    import shutil
+
+    try:
+        _write_report(tmp, ())
+    except Exception as exc:  # the selection is still worth saving
+        log.warning(
+            "report not written (%s: %s); run `conmax3d report` later", type(exc).__name__, exc
+        )
+        (tmp / "report.html").unlink(missing_ok=True)
+        shutil.rmtree(tmp / "report", ignore_errors=True)
 
 
 def _write_report(run_dir: Path, explain: Sequence[str]) -> Path | None:
