@@ -225,6 +225,7 @@ def summarize(
         "uniform",
         "thumbnail",
         "sharpness",
+        "motion",
     ]
     agg = aggregate(runs)
     metrics = [m for m in METRICS if any(m in r.mean for r in runs)]

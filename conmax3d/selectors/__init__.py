@@ -17,6 +17,7 @@ __all__ = [
 # The baselines (each module registers its selector; heavy imports stay inside functions).
 from conmax3d.selectors import (  # noqa: F401
     fvs,
+    motion,
     pcm,
     random_sel,
     sharpness,

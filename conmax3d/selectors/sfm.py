@@ -180,6 +180,9 @@ class SfMOptions:
         exhaustive_max: Match every pair up to this many frames, sequentially beyond.
         seq_overlap: Neighbours matched per frame by sequential matching.
         seed: Seed of COLMAP's RANSAC and initialisation.
+        vocab_tree: A COLMAP vocabulary-tree file: sequential matching then also matches
+            each frame with its visually nearest frames (loop closure). "" (default): no
+            loop detection (pycolmap would download a tree, and there may be no network).
     """
 
     max_side: int = 504
@@ -187,12 +190,19 @@ class SfMOptions:
     exhaustive_max: int = 100
     seq_overlap: int = 10
     seed: int = 0
+    vocab_tree: str = ""
+
+
+#: Options added after workspaces were first keyed: part of the key only when set, so
+#: that workspaces made before they existed are still reused.
+_LATER_OPTIONS = {"vocab_tree": ""}
 
 
 def sfm_workspace_key(frames: FrameSet, opts: SfMOptions) -> str:
     """Digest of the frames' content hashes (in order) and the SfM options."""
     hashes = [frames.content_hash(i) for i in range(len(frames))]
-    return key_digest({"v": SFM_VERSION, "frames": hashes, "opts": opts.__dict__})
+    keyed = {k: v for k, v in opts.__dict__.items() if _LATER_OPTIONS.get(k, object()) != v}
+    return key_digest({"v": SFM_VERSION, "frames": hashes, "opts": keyed})
 
 
 def _image_names(n: int) -> list[str]:
@@ -260,6 +270,9 @@ def run_sfm(
         else:
             pairing = pycolmap.SequentialPairingOptions()
             pairing.overlap = opts.seq_overlap
+            if opts.vocab_tree:
+                pairing.loop_detection = True
+                pairing.vocab_tree_path = opts.vocab_tree
             pycolmap.match_sequential(db, pairing_options=pairing, verification_options=verify)
         progress("sfm matching", 1, 1)
         mapping = pycolmap.IncrementalPipelineOptions()
@@ -286,7 +299,7 @@ def run_sfm(
         "v": SFM_VERSION,
         "n_models": len(sizes),
         "model_sizes": sorted(sizes.values())[::-1],
-        "matcher": matcher,
+        "matcher": matcher + ("+loops" if opts.vocab_tree and matcher == "sequential" else ""),
         "seconds": time.perf_counter() - t0,
     }
     done.write_text(json.dumps(info))

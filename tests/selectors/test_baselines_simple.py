@@ -1,4 +1,4 @@
-"""random, uniform, fvs, thumbnail and sharpness: exact small cases, properties, smoke runs."""
+"""random, uniform, fvs, thumbnail, sharpness, motion: exact small cases, properties, smoke."""
 
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ from conmax3d.selectors.uniform import even_windows, evenly_spaced
 from conmax3d.sources.base import Cameras, FrameRecord, FrameSet
 from conmax3d.sources.imageio import read_rgb
 
-BASELINES = ["random", "uniform", "fvs", "thumbnail", "sharpness"]
+BASELINES = ["random", "uniform", "fvs", "thumbnail", "sharpness", "motion"]
 
 
 def make_frames(

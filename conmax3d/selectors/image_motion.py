@@ -1,0 +1,166 @@
+"""Image motion between consecutive frames, estimated from the frames themselves.
+
+The estimate is block phase correlation on small grey thumbnails. For each consecutive
+pair ``(a, b)`` a global shift is found first by phase correlation of the whole
+(Hann-windowed) thumbnails; then the thumbnail is cut into a ``grid x grid`` array of
+cells and each cell of ``b`` is phase-correlated with the cell of ``a`` displaced by the
+rounded global shift, which gives a local displacement per cell (so rotation about the
+optical axis, zoom and parallax, whose local motions cancel in the global shift, still
+count). The peak is refined to sub-pixel precision by a parabola through it and its two
+neighbours on each axis. A step's displacement vector is the per-axis median of the cell
+vectors and its magnitude the median of the cell magnitudes (robust to a few cells on a
+moving object or on flat texture). Displacements are in units of the thumbnail's long side
+(0.01: one percent of the frame width), so they do not depend on the thumbnail size.
+
+:func:`cumulative_motion` turns the steps into a coordinate along the capture (0 at the
+first frame): the distance ``|m[i] - m[j]|`` is a viewpoint distance that grows with the
+camera motion between two frames of a sequence, stays flat across a pause, and needs no
+poses.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+_LUMA = np.array([0.299, 0.587, 0.114], dtype=np.float32)
+
+
+@dataclass
+class ImageMotion:
+    """Displacement of each consecutive step of a sequence of frames.
+
+    Attributes:
+        vectors: ``(N - 1, 2)`` ``(dx, dy)`` of step ``i -> i + 1``: where the content of
+            frame ``i`` moved in frame ``i + 1`` (median cell vector), in thumbnail long
+            sides.
+        magnitude: ``(N - 1,)`` median length of the cell vectors, in thumbnail long sides.
+    """
+
+    vectors: np.ndarray
+    magnitude: np.ndarray
+
+    @property
+    def cumulative(self) -> np.ndarray:
+        """``(N,)`` motion coordinate along the sequence (:func:`cumulative_motion`)."""
+        return cumulative_motion(self.magnitude)
+
+
+def grey_thumbnail(image: np.ndarray, long_side: int = 128) -> np.ndarray:
+    """``float32 (h, w)`` luma in ``[0, 1]`` of an RGB or grey ``uint8`` image, long side
+    ``long_side`` (box-filtered; never upscaled)."""
+    from PIL import Image
+
+    img = np.asarray(image)
+    grey = img.astype(np.float32) @ _LUMA if img.ndim == 3 else img.astype(np.float32)
+    h, w = grey.shape
+    s = min(1.0, long_side / max(h, w))
+    size = (max(8, round(w * s)), max(8, round(h * s)))
+    if size != (w, h):
+        grey = np.asarray(
+            Image.fromarray(grey, mode="F").resize(size, Image.Resampling.BOX), dtype=np.float32
+        )
+    return grey / 255.0
+
+
+def _peak_offsets(corr: np.ndarray) -> np.ndarray:
+    """``(..., 2)`` sub-pixel ``(dy, dx)`` of the peaks of circular correlations ``(..., h, w)``."""
+    h, w = corr.shape[-2:]
+    flat = corr.reshape(-1, h, w)
+    out = np.empty((len(flat), 2))
+    for n, c in enumerate(flat):
+        y, x = np.unravel_index(int(np.argmax(c)), c.shape)
+        sub = []
+        for size, pos, lo, hi in (
+            (h, y, c[(y - 1) % h, x], c[(y + 1) % h, x]),
+            (w, x, c[y, (x - 1) % w], c[y, (x + 1) % w]),
+        ):
+            denom = lo - 2 * c[y, x] + hi
+            frac = 0.5 * (lo - hi) / denom if denom < 0 else 0.0
+            p = pos + float(np.clip(frac, -0.5, 0.5))
+            sub.append(p - size if p > size / 2 else p)  # wrap to a signed shift
+        out[n] = sub
+    return out.reshape(*corr.shape[:-2], 2)
+
+
+def phase_shifts(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``(..., 2)`` shift ``(dy, dx)`` with ``b(x) ~ a(x - shift)``, by phase correlation.
+
+    Args:
+        a: ``(..., h, w)`` first images (a batch of equally sized patches is fine).
+        b: Same shape: the second images.
+    """
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    h, w = a.shape[-2:]
+    win = np.outer(np.hanning(h), np.hanning(w))
+    fa = np.fft.rfft2((a - a.mean(axis=(-2, -1), keepdims=True)) * win)
+    fb = np.fft.rfft2((b - b.mean(axis=(-2, -1), keepdims=True)) * win)
+    cross = fb * np.conj(fa)
+    cross /= np.abs(cross) + 1e-12
+    return _peak_offsets(np.fft.irfft2(cross, s=(h, w)))
+
+
+def step_motion(thumbs: np.ndarray | list[np.ndarray], grid: int = 3) -> ImageMotion:
+    """Displacement of every consecutive step of a sequence of grey thumbnails.
+
+    Args:
+        thumbs: ``(N, h, w)`` grey thumbnails (:func:`grey_thumbnail`), in capture order.
+        grid: Cells per side of the local estimate (1: the global shift only).
+
+    Returns:
+        The ``N - 1`` steps (none when ``N < 2``).
+    """
+    t = np.asarray(thumbs, dtype=np.float64)
+    if t.ndim != 3:
+        raise ValueError("expected grey thumbnails of shape (N, h, w)")
+    n, h, w = t.shape
+    if n < 2:
+        return ImageMotion(np.zeros((0, 2)), np.zeros(0))
+    glob = phase_shifts(t[:-1], t[1:])  # (N-1, 2) dy, dx
+    vectors = np.empty((n - 1, 2))
+    magnitude = np.empty(n - 1)
+    ch, cw = h // grid, w // grid
+    for i in range(n - 1):
+        gy, gx = (round(float(v)) for v in glob[i])
+        cells_a, cells_b, base = [], [], []
+        for r in range(grid):
+            for c in range(grid):
+                y0, x0 = r * ch, c * cw
+                ya, xa = y0 - gy, x0 - gx  # where this cell's content was in frame i
+                if grid == 1:  # one cell: the whole frame, already correlated globally
+                    continue
+                if not (0 <= ya <= h - ch and 0 <= xa <= w - cw):
+                    continue
+                cells_a.append(t[i, ya : ya + ch, xa : xa + cw])
+                cells_b.append(t[i + 1, y0 : y0 + ch, x0 : x0 + cw])
+                base.append((y0 - ya, x0 - xa))
+        if not cells_a:  # grid 1, or the global shift moved every cell out of the frame
+            local = glob[i][None]
+        else:
+            local = np.asarray(base, dtype=np.float64) + phase_shifts(
+                np.stack(cells_a), np.stack(cells_b)
+            )
+        vectors[i] = np.median(local[:, ::-1], axis=0)  # (dx, dy)
+        magnitude[i] = np.median(np.hypot(local[:, 0], local[:, 1]))
+    scale = float(max(h, w))
+    return ImageMotion(vectors / scale, magnitude / scale)
+
+
+def cumulative_motion(magnitude: np.ndarray) -> np.ndarray:
+    """``(N,)`` running sum of ``N - 1`` step magnitudes, starting at 0 at the first frame."""
+    m = np.asarray(magnitude, dtype=np.float64)
+    return np.concatenate([[0.0], np.cumsum(m)])
+
+
+def frame_motion_vectors(motion: ImageMotion) -> np.ndarray:
+    """``(N, 2)`` image motion at each frame: the mean of its incoming and outgoing steps.
+
+    The first and last frames take their one step; a single frame has zero motion.
+    """
+    v = np.asarray(motion.vectors, dtype=np.float64)
+    if len(v) == 0:
+        return np.zeros((1, 2))
+    padded = np.concatenate([v[:1], v, v[-1:]])
+    return 0.5 * (padded[:-1] + padded[1:])

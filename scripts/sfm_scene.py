@@ -1,0 +1,49 @@
+"""Reconstruct a benchmark scene with SfM (the step ``conmax3d bench`` runs for pose-free scenes).
+
+Usage: ``python scripts/sfm_scene.py SCENE [--long-side 640] [--cache DIR]``. Fills the cache
+the benchmark reads (same workspace key), so that a later benchmark reuses the model, and
+prints one JSON line: frames, registered frames, SfM seconds, matcher.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import time
+from pathlib import Path
+
+from conmax3d.bench.sfm_scene import SfMSceneOptions, sfm_scene
+from conmax3d.cache import default_cache_dir
+from conmax3d.sources import open_source
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("scene", type=Path)
+    ap.add_argument("--long-side", type=int, default=640)
+    ap.add_argument("--cache", type=Path, default=None)
+    args = ap.parse_args()
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
+    cache = args.cache or default_cache_dir()
+    t_last = [time.time()]
+
+    def progress(stage: str, done: int, total: int) -> None:
+        now = time.time()
+        if done in (0, total) or now - t_last[0] > 60:
+            t_last[0] = now
+            logging.info("%s %d/%d", stage, done, total)
+
+    frames = open_source(args.scene, long_side=args.long_side, cache_dir=cache)
+    opts = SfMSceneOptions(long_side=args.long_side)
+    try:
+        _, info = sfm_scene(args.scene, frames, opts, cache, progress=progress)
+    except Exception as exc:  # the one-line record of a failed scene
+        print(json.dumps({"scene": str(args.scene), "error": str(exc)}))
+        raise SystemExit(1) from None
+    info["unregistered"] = len(info["unregistered"])
+    print(json.dumps({"scene": str(args.scene), **info}))
+
+
+if __name__ == "__main__":
+    main()
