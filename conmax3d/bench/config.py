@@ -19,7 +19,9 @@ from typing import Any
 
 from conmax3d.errors import InputError, UsageError, check_choice, check_int
 
-PROTOCOLS = ("holdout", "complement")
+PROTOCOLS = ("holdout", "complement", "holdout-phases")
+#: Capture stress variants (conmax3d.bench.stress); a variant's runs go to ``<scene>@<variant>``.
+VARIANTS = ("clean", "pause", "blur", "exposure")
 #: Scene entries ``synthetic:<name>`` are generated (see :func:`resolve_scene`).
 SYNTHETIC_PREFIX = "synthetic:"
 
@@ -44,10 +46,19 @@ class BenchConfig:
         iterations: Training iterations, passed to the backend as ``iterations`` unless
             ``backend_params`` sets it (None: the backend's default).
         method_params: Per-method (or per-variant) selector parameters.
-        protocol: "holdout" or "complement".
-        holdout_every: Test-view spacing of the holdout protocol.
+        protocol: "holdout", "complement" or "holdout-phases" (the holdout grid at each
+            offset of ``holdout_phases``: one run per phase, the same test views for every
+            method within a phase).
+        holdout_every: Test-view spacing of the holdout protocols.
         holdout_offset: Position of the first test view (0: the LLFF convention, views
             0, 8, 16...; 4: views 4, 12, 20..., the same spacing in the other phase).
+        holdout_phases: The offsets of "holdout-phases" (at least 4, distinct, each below
+            ``holdout_every``).
+        variants: Capture stress variants of the pool ("clean", "pause", "blur",
+            "exposure"; holdout protocols only: test views stay the clean originals).
+        variant_seed: Seed of the variants' random choices.
+        sfm: Options of the SfM run for scenes without poses (a video, an image folder;
+            ``conmax3d.bench.sfm_scene.SfMSceneOptions`` fields).
         long_side: Training / evaluation resolution (long side, pixels).
         select_long_side: Working resolution the selectors see.
         source_params: Extra keyword arguments of ``open_source`` (``downscale``...).
@@ -75,6 +86,10 @@ class BenchConfig:
     protocol: str = "holdout"
     holdout_every: int = 8
     holdout_offset: int = 0
+    holdout_phases: list[int] = field(default_factory=lambda: [0, 2, 4, 6])
+    variants: list[str] = field(default_factory=lambda: ["clean"])
+    variant_seed: int = 0
+    sfm: dict[str, Any] = field(default_factory=dict)
     long_side: int = 126
     select_long_side: int = 504
     source_params: dict[str, Any] = field(default_factory=dict)
@@ -96,6 +111,8 @@ class BenchConfig:
             "trainer_seeds",
             "lpips",
             "seeded_methods",
+            "holdout_phases",
+            "variants",
         ):
             value = getattr(self, name)
             if isinstance(value, str | int):
@@ -122,6 +139,26 @@ class BenchConfig:
         check_choice("protocol", self.protocol, PROTOCOLS)
         check_int("holdout_every", self.holdout_every, low=2)
         check_int("holdout_offset", self.holdout_offset, low=0, high=self.holdout_every - 1)
+        if self.protocol == "holdout-phases":
+            self.holdout_phases = [
+                check_int("holdout_phase", p, low=0, high=self.holdout_every - 1)
+                for p in self.holdout_phases
+            ]
+        if self.protocol == "holdout-phases" and len(set(self.holdout_phases)) < 4:
+            raise UsageError(
+                "holdout-phases needs at least 4 distinct holdout_phases, "
+                f"got {self.holdout_phases}"
+            )
+        for v in self.variants:
+            check_choice("variant", v, VARIANTS)
+        if len(set(self.variants)) != len(self.variants):
+            raise UsageError(f"variants are listed twice: {self.variants}")
+        if self.protocol == "complement" and self.variants != ["clean"]:
+            raise UsageError(
+                "stress variants need a holdout protocol (their test views are the clean "
+                "originals); use protocol 'holdout' or 'holdout-phases'"
+            )
+        check_int("variant_seed", self.variant_seed, low=0)
         check_int("long_side", self.long_side, low=16)
         check_int("select_long_side", self.select_long_side, low=16)
         if self.iterations is not None:
@@ -186,6 +223,10 @@ class BenchConfig:
         """The budgets of ``scene`` (a scene entry or its folder name)."""
         return self.scene_ks.get(scene_name(scene), self.ks)
 
+    def phases(self) -> list[int | None]:
+        """The holdout offsets a run is repeated at (None: one run, no phase)."""
+        return list(self.holdout_phases) if self.protocol == "holdout-phases" else [None]
+
     def seeds_for(self, method: str) -> list[int]:
         return self.seeds if method in self.seeded_methods else self.seeds[:1]
 
@@ -198,7 +239,8 @@ class BenchConfig:
 
 @dataclass(frozen=True)
 class RunSpec:
-    """One benchmark run."""
+    """One benchmark run (``scene`` is ``<scene>@<variant>`` for a stress variant;
+    ``phase`` is the holdout offset of the "holdout-phases" protocol)."""
 
     scene: str
     method: str
@@ -206,15 +248,22 @@ class RunSpec:
     seed: int
     trainer_seed: int
     backend: str
+    phase: int | None = None
 
     def folder(self, results_dir: Path) -> Path:
+        phase = "" if self.phase is None else f"_p{self.phase}"
         return (
             results_dir
             / self.scene
             / self.method
             / f"k{self.k}"
-            / f"s{self.seed}t{self.trainer_seed}_{self.backend}"
+            / f"s{self.seed}t{self.trainer_seed}_{self.backend}{phase}"
         )
+
+
+def variant_scene(scene: str, variant: str) -> str:
+    """Results-folder name of a scene under a variant: ``beer`` / ``beer@blur``."""
+    return scene if variant == "clean" else f"{scene}@{variant}"
 
 
 def selector_name(method: str) -> str:
@@ -262,11 +311,14 @@ def plan_runs(config: BenchConfig) -> list[RunSpec]:
     """Every run of ``config``, grouped by scene, method, k and seed."""
     runs = []
     for scene in config.scenes:
-        for method in config.methods:
-            for k in config.ks_for(scene):
-                for seed in config.seeds_for(method):
-                    for ts in config.trainer_seeds:
-                        runs.append(RunSpec(scene_name(scene), method, k, seed, ts, config.backend))
+        for variant in config.variants:
+            name = variant_scene(scene_name(scene), variant)
+            for method in config.methods:
+                for k in config.ks_for(scene):
+                    for seed in config.seeds_for(method):
+                        for ts in config.trainer_seeds:
+                            for ph in config.phases():
+                                runs.append(RunSpec(name, method, k, seed, ts, config.backend, ph))
     return runs
 
 

@@ -21,6 +21,16 @@ Protocols:
       pick from the remaining frames (``SelectContext.pool``).
     * ``complement`` (the ConMax3D paper's): selectors pick from all frames and the test
       views are all frames not selected.
+    * ``holdout-phases``: the holdout grid at each offset of ``holdout_phases`` (at least
+      4), one run per phase (folder suffix ``_p<offset>``), the same test views for every
+      method within a phase; the summary reports the mean over phases and their spread.
+
+Scenes without poses (a video, an image folder) are reconstructed once by SfM
+(:mod:`conmax3d.bench.sfm_scene`, cached by content); unregistered frames leave pool and
+test set and are counted in ``config.json["scene_info"]["sfm"]``. A scene that cannot be
+opened or reconstructed gets an ``error.json`` (stage "scene") in each of its runs, and the
+benchmark goes on. Stress variants (:mod:`conmax3d.bench.variants`) run as scene
+``<scene>@<variant>``: the pool is stressed, the test views are the clean originals.
 
 ``seeds`` apply to the methods in ``seeded_methods`` (random); the other methods are
 deterministic and run with the first seed only. ``trainer_seeds`` apply to every method,
@@ -52,11 +62,12 @@ from conmax3d.bench.config import (  # noqa: F401  (re-exported: the harness's A
     scene_name,
     selector_name,
 )
-from conmax3d.errors import ConMax3DError, InputError, UsageError
+from conmax3d.errors import ConMax3DError, UsageError
 from conmax3d.progress import ProgressCallback, no_progress
 
 if TYPE_CHECKING:
     from conmax3d.bench.scenes import BenchScene
+    from conmax3d.sources.base import FrameSet
 
 log = logging.getLogger(__name__)
 
@@ -96,7 +107,7 @@ def run_settings(config: BenchConfig, backend: Backend, method: str) -> dict[str
     settings = _jsonable(
         {
             "protocol": config.protocol,
-            "holdout_every": config.holdout_every if config.protocol == "holdout" else None,
+            "holdout_every": config.holdout_every if config.protocol != "complement" else None,
             "long_side": config.long_side,
             "select_long_side": config.select_long_side,
             "source_params": config.source_params,
@@ -111,6 +122,10 @@ def run_settings(config: BenchConfig, backend: Backend, method: str) -> dict[str
     if config.protocol == "holdout" and config.holdout_offset:
         # Only when set, so that runs recorded before the option existed stay valid.
         settings["holdout_offset"] = config.holdout_offset
+    if config.variants != ["clean"]:
+        settings["variant_seed"] = config.variant_seed
+    if config.sfm:
+        settings["sfm"] = _jsonable(config.sfm)
     return settings
 
 
@@ -163,7 +178,6 @@ def run_bench(
     from conmax3d.pipeline.outputs import selection_document
     from conmax3d.pipeline.select import select
     from conmax3d.registry import BACKENDS, SELECTORS
-    from conmax3d.sources import open_source
 
     cb = progress or no_progress
     root = Path(results_dir)
@@ -182,25 +196,30 @@ def run_bench(
     done = 0
     cb("bench", 0, len(todo))
     for scene in config.scenes:
-        pending = [r for r in todo if r.scene == scene_name(scene)]
+        base = scene_name(scene)
+        pending = [r for r in todo if r.scene.split("@", 1)[0] == base]
         if not pending:
             continue
-        path = resolve_scene(scene, config.data_dir, root)
-        frames = open_source(path, long_side=config.select_long_side, **config.source_params)
-        if frames.cameras is None:
-            raise InputError(f"{path}: the scene has no camera poses; cannot benchmark")
-        pool, test = (
-            holdout_split(frames.names, config.holdout_every, config.holdout_offset)
-            if config.protocol == "holdout"
-            else (None, None)
-        )
-        groups: dict[tuple[str, int, int], list[RunSpec]] = {}
+        try:
+            frames, scene_extra = _open_scene(scene, config, root, cb)
+        except ConMax3DError as exc:  # an undecodable video, an SfM that failed...
+            for r in pending:
+                _record_error(r.folder(root), "scene", exc)
+            done += len(pending)
+            cb("bench", done, len(todo))
+            continue
+        splits: dict[tuple[str, int | None], Any] = {}
+        groups: dict[tuple[str, str, int, int, int | None], list[RunSpec]] = {}
         for r in pending:
-            groups.setdefault((r.method, r.k, r.seed), []).append(r)
-        for (method, k, seed), group in groups.items():
+            groups.setdefault((r.scene, r.method, r.k, r.seed, r.phase), []).append(r)
+        for (run_scene, method, k, seed, phase), group in groups.items():
+            variant = run_scene.partition("@")[2] or "clean"
             try:
+                if (variant, phase) not in splits:
+                    splits[(variant, phase)] = _split(frames, config, variant, phase, root, base)
+                vframes, pool, test, variant_info = splits[(variant, phase)]
                 sel = select(
-                    frames,
+                    vframes,
                     k,
                     method=selector_name(method),
                     params=config.method_params.get(method),
@@ -215,7 +234,7 @@ def run_bench(
                 )
                 t0 = time.perf_counter()
                 bscene = build_bench_scene(
-                    frames,
+                    vframes,
                     sel.indices,
                     test_idx,
                     long_side=config.long_side,
@@ -223,6 +242,7 @@ def run_bench(
                     max_points=config.max_points,
                 )
                 t_scene = time.perf_counter() - t0
+                bscene.info.update(scene_extra, **variant_info)
             except ConMax3DError as exc:
                 for r in group:
                     _record_error(r.folder(root), "select", exc)
@@ -252,6 +272,54 @@ def run_bench(
                 done += 1
                 cb("bench", done, len(todo))
     return [r.folder(root) for r in runs]
+
+
+def _open_scene(
+    scene: str, config: BenchConfig, root: Path, cb: ProgressCallback
+) -> tuple[FrameSet, dict[str, Any]]:
+    """The scene's frames with cameras: the source's own, else from SfM (cached)."""
+    from conmax3d.bench.sfm_scene import SfMSceneOptions, sfm_scene
+    from conmax3d.cache import default_cache_dir
+    from conmax3d.sources import open_source
+
+    path = resolve_scene(scene, config.data_dir, root)
+    frames = open_source(path, long_side=config.select_long_side, **config.source_params)
+    if frames.cameras is not None:
+        return frames, {}
+    try:
+        opts = SfMSceneOptions(**config.sfm)
+    except TypeError as exc:
+        raise UsageError(f"invalid sfm options {config.sfm}: {exc}") from None
+    cache = Path(config.cache_dir) if config.cache_dir else default_cache_dir()
+    posed, info = sfm_scene(
+        path, frames, opts, cache, source_params=config.source_params, progress=cb
+    )
+    return posed, {"sfm": info}
+
+
+def _split(
+    frames: FrameSet,
+    config: BenchConfig,
+    variant: str,
+    phase: int | None,
+    root: Path,
+    base: str,
+) -> tuple[FrameSet, list[int] | None, list[int] | None, dict[str, Any]]:
+    """``(frames, pool, test, info)`` of one variant and holdout phase of a scene."""
+    if config.protocol == "complement":
+        return frames, None, None, {}
+    offset = config.holdout_offset if phase is None else phase
+    pool, test = holdout_split(frames.names, config.holdout_every, offset)
+    info: dict[str, Any] = {} if phase is None else {"holdout_phase": phase}
+    if variant == "clean":
+        return frames, pool, test, info
+    from conmax3d.bench.variants import stressed_frames
+
+    folder = root / "_scenes" / f"{base}@{variant}_o{offset}"
+    vframes, vpool, vtest, vinfo = stressed_frames(
+        frames, pool, test, variant, config.variant_seed, folder
+    )
+    return vframes, vpool, vtest, {**info, **vinfo}
 
 
 def _record_error(folder: Path, stage: str, exc: Exception) -> None:

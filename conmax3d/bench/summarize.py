@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from conmax3d.bench.config import RunSpec
+from conmax3d.bench.phases import phase_table
 from conmax3d.errors import InputError
 
 log = logging.getLogger(__name__)
@@ -61,6 +62,7 @@ def collect(results_dir: str | os.PathLike[str]) -> list[RunResult]:
                     seed=int(run["seed"]),
                     trainer_seed=int(run["trainer_seed"]),
                     backend=run["backend"],
+                    phase=run.get("phase"),
                     mean=metrics["mean"],
                     config=cfg,
                 )
@@ -139,9 +141,11 @@ def _settings(runs: list[RunResult]) -> list[str]:
         return ", ".join(v.strip('"') for v in vals)
 
     backends = sorted({r.backend for r in runs})
-    offsets = sorted({int(r.config.get("holdout_offset") or 0) for r in runs})
+    offsets = sorted(
+        {r.phase if r.phase is not None else int(r.config.get("holdout_offset") or 0) for r in runs}
+    )
     protocol = values("protocol")
-    if protocol == "holdout" and values("holdout_every") != "null":
+    if protocol in ("holdout", "holdout-phases") and values("holdout_every") != "null":
         protocol += (
             f" (every {values('holdout_every')}th frame by sorted name from position "
             f"{', '.join(map(str, offsets))})"
@@ -265,6 +269,14 @@ def summarize(
             f"## PSNR difference to {reference} (dB; same scene and k)",
             "",
             *diff,
+        ]
+    phases = phase_table(runs, methods)
+    if phases:
+        lines += [
+            "",
+            "## Holdout phases (PSNR per test-grid phase; mean ± std over phases)",
+            "",
+            *phases,
         ]
     for scene in scenes:
         rows = [(m, k, agg[(scene, m, k)]) for m in methods for k in ks if (scene, m, k) in agg]
