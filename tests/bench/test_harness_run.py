@@ -116,7 +116,12 @@ def test_plan_and_validation(tmp_path: Path) -> None:
 
 def test_config_files_parse(tmp_path: Path) -> None:
     root = Path(__file__).resolve().parents[2] / "configs"
-    for name in ("bench_llff_k10.toml", "bench_toy.toml"):
+    for name in (
+        "bench_llff_k10.toml",
+        "bench_toy.toml",
+        "bench_dense.toml",
+        "bench_phases_llff.toml",
+    ):
         cfg = BenchConfig.load(root / name)
         assert cfg.methods and cfg.scenes
     (tmp_path / "c.yaml").write_text("scenes: [x]\nmethods: [uniform]\nks: [2]\n")
