@@ -12,6 +12,12 @@ reference ones by a least-squares similarity (Umeyama), and the script prints on
 line: matches, median / max rotation error (degrees) and camera-centre error (in units of
 the reference's RMS camera distance to the centroid) after the alignment. The SfM model is
 the one the benchmark caches (``scripts/sfm_scene.py`` makes it).
+
+A model can be broken into pieces that are each consistent but flipped against each other
+(the two-fold ambiguity of a dominant plane, here the tiled floor): between two consecutive
+matched frames the viewing direction turns by more than ``--break-deg`` degrees. Such
+breaks are listed for both models, and the alignment is also made separately on each run
+of at least 5 matched frames that has a break in neither model.
 """
 
 from __future__ import annotations
@@ -22,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from conmax3d.bench.sfm_scene import SfMSceneOptions, sfm_cameras
+from conmax3d.bench.sfm_scene import SfMSceneOptions, sfm_cameras, view_breaks
 from conmax3d.cache import default_cache_dir
 from conmax3d.selectors.image_motion import grey_thumbnail
 from conmax3d.selectors.sfm import sfm_workspace_key
@@ -46,6 +52,7 @@ def main() -> None:
     ap.add_argument("scene", type=Path)
     ap.add_argument("reference", type=Path)
     ap.add_argument("--long-side", type=int, default=640)
+    ap.add_argument("--break-deg", type=float, default=30.0)
     args = ap.parse_args()
     import pycolmap
 
@@ -79,17 +86,22 @@ def main() -> None:
         w2c[:3] = im.cam_from_world().matrix()
         pairs.append((im.name, f, np.linalg.inv(w2c), c2w_sfm[f]))
     pairs.sort()
-    ref_c = np.stack([p[2][:3, 3] for p in pairs])
-    sfm_c = np.stack([p[3][:3, 3] for p in pairs])
-    s, r, t = umeyama(sfm_c, ref_c)
-    aligned = (s * (r @ sfm_c.T)).T + t
-    scale = float(np.sqrt(((ref_c - ref_c.mean(0)) ** 2).sum(1).mean()))
-    cerr = np.linalg.norm(aligned - ref_c, axis=1) / scale
-    rerr = []
-    for _, _, a, b in pairs:
-        rel = (r @ b[:3, :3]).T @ a[:3, :3]
-        rerr.append(np.degrees(np.arccos(np.clip((np.trace(rel) - 1) / 2, -1, 1))))
+    ref_c2w = np.stack([p[2] for p in pairs])
+    sfm_c2w = np.stack([p[3] for p in pairs])
     frames_matched = [p[1] for p in pairs]
+    breaks_ref = view_breaks(ref_c2w, args.break_deg)
+    breaks_sfm = view_breaks(sfm_c2w, args.break_deg)
+    cuts = sorted(set(breaks_ref) | set(breaks_sfm))
+    pieces = np.split(np.arange(len(pairs)), [c + 1 for c in cuts])
+    per_piece = [
+        {
+            "frames": [frames_matched[q[0]], frames_matched[q[-1]]],
+            "n": len(q),
+            **aligned_errors(sfm_c2w[q], ref_c2w[q]),
+        }
+        for q in pieces
+        if len(q) >= 5
+    ]
     print(
         json.dumps(
             {
@@ -97,18 +109,35 @@ def main() -> None:
                 "matched_registered": len(pairs),
                 "matched_frames_increasing": bool(np.all(np.diff(frames_matched) > 0)),
                 "match_mse_max": max(m[1] for m in match.values()),
-                "match_mse_second_min": min(m[2] for m in match.values()),
                 "sfm_registered": int(registered.sum()),
                 "sfm_frames": len(frames),
-                "rotation_err_deg_median": float(np.median(rerr)),
-                "rotation_err_deg_max": float(np.max(rerr)),
-                "centre_err_median": float(np.median(cerr)),
-                "centre_err_max": float(np.max(cerr)),
+                "view_breaks_reference_after_frame": [frames_matched[b] for b in breaks_ref],
+                "view_breaks_sfm_after_frame": [frames_matched[b] for b in breaks_sfm],
+                "all": aligned_errors(sfm_c2w, ref_c2w),
+                "pieces": per_piece,
                 "centre_err_unit": "RMS distance of the reference cameras to their centroid",
-                "similarity_scale": s,
             }
         )
     )
+
+
+def aligned_errors(sfm: np.ndarray, ref: np.ndarray) -> dict[str, float]:
+    """Rotation (degrees) and centre errors after the similarity that best maps the SfM
+    centres onto the reference ones; centre errors in RMS reference radii."""
+    ref_c, sfm_c = ref[:, :3, 3], sfm[:, :3, 3]
+    s, r, t = umeyama(sfm_c, ref_c)
+    aligned = (s * (r @ sfm_c.T)).T + t
+    scale = float(np.sqrt(((ref_c - ref_c.mean(0)) ** 2).sum(1).mean()))
+    cerr = np.linalg.norm(aligned - ref_c, axis=1) / scale
+    rel = np.einsum("nji,njk->nik", r @ sfm[:, :3, :3], ref[:, :3, :3])
+    rerr = np.degrees(np.arccos(np.clip((np.trace(rel, axis1=1, axis2=2) - 1) / 2, -1, 1)))
+    return {
+        "rotation_err_deg_median": float(np.median(rerr)),
+        "rotation_err_deg_max": float(np.max(rerr)),
+        "centre_err_median": float(np.median(cerr)),
+        "centre_err_max": float(np.max(cerr)),
+        "scale": s,
+    }
 
 
 if __name__ == "__main__":

@@ -109,6 +109,23 @@ def sfm_cameras(
     return Cameras(c2w[registered], K[registered]), registered
 
 
+#: A turn of the viewing direction between consecutive frames of a capture above this
+#: (degrees) is a break in the model (see :func:`view_breaks`).
+BREAK_DEG = 30.0
+
+
+def view_breaks(c2w: np.ndarray, deg: float = BREAK_DEG) -> list[int]:
+    """Positions ``i`` where the viewing direction turns by more than ``deg`` to ``i + 1``.
+
+    Consecutive frames of a video or a walk-around turn by a few degrees; a model made of
+    pieces that are flipped against each other (the two-fold ambiguity of a dominant plane,
+    e.g. a tiled floor) shows a turn of tens of degrees at the joint.
+    """
+    z = np.asarray(c2w)[:, :3, 2]
+    turn = np.degrees(np.arccos(np.clip((z[:-1] * z[1:]).sum(1), -1.0, 1.0)))
+    return [int(i) for i in np.flatnonzero(turn > deg)]
+
+
 def attach_sfm(
     frames: FrameSet,
     sfm_frames: FrameSet,
@@ -128,8 +145,9 @@ def attach_sfm(
     Returns:
         ``(posed, info)``: ``posed`` holds the registered frames only, with cameras and
         ``colmap_dir`` set to the model (its points initialise training); ``info`` has
-        ``n_frames``, ``n_registered``, ``unregistered`` (frame names), ``seconds``,
-        ``cached``, ``matcher``, ``model_sizes``.
+        ``n_frames``, ``n_registered``, ``unregistered`` (frame names), ``view_breaks``
+        (names of the registered frames after which the viewing direction jumps, see
+        :func:`view_breaks`), ``seconds``, ``cached``, ``matcher``, ``model_sizes``.
 
     Raises:
         InputError: SfM registered fewer than ``opts.min_registered`` of the frames.
@@ -146,10 +164,21 @@ def attach_sfm(
     else:
         cameras, registered = Cameras(np.zeros((0, 4, 4)), np.zeros((0, 3, 3))), np.zeros(n, bool)
     n_reg = int(registered.sum())
+    reg_idx = np.flatnonzero(registered)
+    breaks = [frames.names[reg_idx[b]] for b in view_breaks(cameras.c2w)]
+    if breaks:
+        log.warning(
+            "%s: the SfM model's viewing direction jumps after %d frames (%s): the model may "
+            "hold pieces flipped against each other",
+            frames.root,
+            len(breaks),
+            ", ".join(breaks[:5]),
+        )
     info: dict[str, Any] = {
         "n_frames": n,
         "n_registered": n_reg,
         "unregistered": [frames.names[i] for i in np.flatnonzero(~registered)],
+        "view_breaks": breaks,
         **{k: run.get(k) for k in ("seconds", "cached", "matcher", "model_sizes", "n_models")},
         "workspace": str(workspace),
     }
@@ -158,7 +187,7 @@ def attach_sfm(
             f"{frames.root}: structure-from-motion registered {n_reg} of {n} frames "
             f"(fewer than {opts.min_registered:.0%}); the scene cannot be benchmarked"
         )
-    posed = frames.subset(np.flatnonzero(registered).tolist())
+    posed = frames.subset(reg_idx.tolist())
     posed = replace(posed, cameras=cameras, colmap_dir=model)
     posed.meta["sfm"] = info
     return posed, info

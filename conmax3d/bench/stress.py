@@ -211,6 +211,18 @@ def _chosen(n: int, fraction: float, rng: np.random.Generator) -> np.ndarray:
     return np.sort(rng.choice(n, m, replace=False)) if m else np.zeros(0, dtype=int)
 
 
+def _alter(
+    pool: StressPool, chosen: np.ndarray, make: Callable[[int, np.ndarray], np.ndarray]
+) -> StressPool:
+    """The pool with frame ``chosen[j]`` replaced by ``make(j, frame)``, flagged as changed."""
+    images = pool.images.copy()
+    changed = np.array(pool.changed, dtype=bool, copy=True)
+    for j, i in enumerate(chosen):
+        images[i] = make(j, pool.images[i])
+        changed[i] = True
+    return pool.take(np.arange(len(images)), images, changed)
+
+
 def blur(
     pool: StressPool,
     seed: int,
@@ -230,12 +242,7 @@ def blur(
     chosen = _chosen(n, fraction, rng)
     lengths = rng.uniform(*length, size=len(chosen)) * w
     angles = motion_directions(pool.images)
-    images = pool.images.copy()
-    changed = np.array(pool.changed, dtype=bool, copy=True)
-    for i, ln in zip(chosen, lengths, strict=True):
-        images[i] = motion_blur(pool.images[i], ln, angles[i])
-        changed[i] = True
-    return pool.take(np.arange(n), images, changed)
+    return _alter(pool, chosen, lambda j, img: motion_blur(img, lengths[j], angles[chosen[j]]))
 
 
 def expose(img: np.ndarray, stops: float) -> np.ndarray:
@@ -257,12 +264,7 @@ def exposure(
     rng = np.random.default_rng(seed)
     chosen = _chosen(n, fraction, rng)
     amount = rng.uniform(*stops, size=len(chosen)) * rng.choice([-1.0, 1.0], size=len(chosen))
-    images = pool.images.copy()
-    changed = np.array(pool.changed, dtype=bool, copy=True)
-    for i, s in zip(chosen, amount, strict=True):
-        images[i] = expose(pool.images[i], s)
-        changed[i] = True
-    return pool.take(np.arange(n), images, changed)
+    return _alter(pool, chosen, lambda j, img: expose(img, amount[j]))
 
 
 def _clean(pool: StressPool, seed: int) -> StressPool:

@@ -175,3 +175,18 @@ def test_sfm_cameras_project_their_points(shared_data: Path, tmp_path: Path) -> 
     frac = points_in_view(xyz, posed.cameras.c2w, posed.cameras.K, posed.size)
     assert np.median(frac) > 0.6
     assert posed.cameras.K[0, 0, 2] == pytest.approx(posed.size[0] / 2, rel=0.02)
+
+
+def test_view_breaks_exact() -> None:
+    from conmax3d.bench.sfm_scene import view_breaks
+
+    def cam(yaw_deg: float) -> np.ndarray:
+        a = np.radians(yaw_deg)
+        c2w = np.eye(4)
+        c2w[:3, :3] = [[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]]
+        return c2w
+
+    yaws = [0, 5, 10, 15, 175, 180, 185, 150, 145]  # a flip after 15 and a 35-degree jump
+    assert view_breaks(np.stack([cam(y) for y in yaws])) == [3, 6]
+    assert view_breaks(np.stack([cam(y) for y in yaws]), deg=40) == [3]
+    assert view_breaks(np.stack([cam(0)])) == []

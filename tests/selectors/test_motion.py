@@ -7,7 +7,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from PIL import Image
 
 from conmax3d.registry import SELECTORS
 from conmax3d.selectors.base import SelectContext
@@ -20,8 +19,7 @@ from conmax3d.selectors.image_motion import (
     step_motion,
 )
 from conmax3d.selectors.motion import motion_segments
-from conmax3d.sources.base import FrameRecord, FrameSet
-from conmax3d.sources.imageio import read_rgb
+from tests.selectors.test_baselines_simple import make_frames
 
 
 def texture(seed: int = 0, size: int = 400) -> np.ndarray:
@@ -107,16 +105,6 @@ def test_motion_segments_exact() -> None:
     assert motion_segments(np.zeros(0), 3) == []
 
 
-def _frameset(tmp_path: Path, images: list[np.ndarray]) -> FrameSet:
-    records = []
-    for i, img in enumerate(images):
-        p = tmp_path / f"f{i:03d}.png"
-        Image.fromarray(img).save(p)
-        records.append(FrameRecord(p.name, p, p))
-    h, w = images[0].shape[:2]
-    return FrameSet("images", tmp_path, records, (w, h), read_rgb)
-
-
 def _rgb(g: np.ndarray) -> np.ndarray:
     g = (g - g.min()) / (np.ptp(g) + 1e-12)
     return np.repeat((g * 255).round().astype(np.uint8)[..., None], 3, axis=2)
@@ -127,7 +115,7 @@ def test_a_pause_attracts_no_extra_picks(tmp_path: Path) -> None:
     tex = texture(4, 600)
     xs = [2.0 * i for i in range(20)] + [38.0] * 30 + [38.0 + 2.0 * i for i in range(1, 21)]
     images = [_rgb(view(tex, 0, -x, 64, 96)) for x in xs]
-    fs = _frameset(tmp_path, images)
+    fs = make_frames(tmp_path, images)
     res = SELECTORS.create("motion").select(fs, 8, SelectContext())
     pause = set(range(19, 50))  # frames 19..49 sit at the same place
     assert len(res.indices) == 8
@@ -146,7 +134,7 @@ def test_motion_picks_the_sharp_frame_of_a_segment(tmp_path: Path) -> None:
         for im in images
     ]
     mixed = [images[i] if i % 3 == 1 else blurred[i] for i in range(12)]
-    res = SELECTORS.create("motion").select(_frameset(tmp_path, mixed), 4, SelectContext())
+    res = SELECTORS.create("motion").select(make_frames(tmp_path, mixed), 4, SelectContext())
     assert res.indices == [1, 4, 7, 10]
 
 
