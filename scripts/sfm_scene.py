@@ -1,8 +1,9 @@
 """Reconstruct a benchmark scene with SfM (the step ``conmax3d bench`` runs for pose-free scenes).
 
-Usage: ``python scripts/sfm_scene.py SCENE [--long-side 640] [--cache DIR]``. Fills the cache
-the benchmark reads (same workspace key), so that a later benchmark reuses the model, and
-prints one JSON line: frames, registered frames, SfM seconds, matcher.
+Usage: ``python scripts/sfm_scene.py SCENE [--long-side 640] [--seq-overlap 10] [--cache DIR]``.
+Fills the cache the benchmark reads (same workspace key, for the same options), so that a
+later benchmark reuses the model, and prints one JSON line: frames, registered frames, SfM
+seconds, matcher.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("scene", type=Path)
     ap.add_argument("--long-side", type=int, default=640)
+    ap.add_argument("--seq-overlap", type=int, default=10)
     ap.add_argument("--cache", type=Path, default=None)
     args = ap.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
@@ -35,7 +37,7 @@ def main() -> None:
             logging.info("%s %d/%d", stage, done, total)
 
     frames = open_source(args.scene, long_side=args.long_side, cache_dir=cache)
-    opts = SfMSceneOptions(long_side=args.long_side)
+    opts = SfMSceneOptions(long_side=args.long_side, seq_overlap=args.seq_overlap)
     try:
         _, info = sfm_scene(args.scene, frames, opts, cache, progress=progress)
     except Exception as exc:  # the one-line record of a failed scene

@@ -15,9 +15,12 @@ import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from conmax3d.errors import InputError, UsageError, check_choice, check_int
+
+if TYPE_CHECKING:
+    from conmax3d.bench.sfm_scene import SfMSceneOptions
 
 PROTOCOLS = ("holdout", "complement", "holdout-phases")
 #: Capture stress variants (conmax3d.bench.stress); a variant's runs go to ``<scene>@<variant>``.
@@ -159,6 +162,7 @@ class BenchConfig:
                 "originals); use protocol 'holdout' or 'holdout-phases'"
             )
         check_int("variant_seed", self.variant_seed, low=0)
+        self.sfm_options()  # fail on bad SfM options before any work
         check_int("long_side", self.long_side, low=16)
         check_int("select_long_side", self.select_long_side, low=16)
         if self.iterations is not None:
@@ -222,6 +226,15 @@ class BenchConfig:
     def ks_for(self, scene: str) -> list[int]:
         """The budgets of ``scene`` (a scene entry or its folder name)."""
         return self.scene_ks.get(scene_name(scene), self.ks)
+
+    def sfm_options(self) -> SfMSceneOptions:
+        """The SfM options of pose-free scenes (``sfm``), validated."""
+        from conmax3d.bench.sfm_scene import SfMSceneOptions
+
+        try:
+            return SfMSceneOptions(**self.sfm)
+        except TypeError as exc:
+            raise UsageError(f"invalid sfm options {self.sfm}: {exc}") from None
 
     def phases(self) -> list[int | None]:
         """The holdout offsets a run is repeated at (None: one run, no phase)."""

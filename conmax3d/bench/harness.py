@@ -278,7 +278,7 @@ def _open_scene(
     scene: str, config: BenchConfig, root: Path, cb: ProgressCallback
 ) -> tuple[FrameSet, dict[str, Any]]:
     """The scene's frames with cameras: the source's own, else from SfM (cached)."""
-    from conmax3d.bench.sfm_scene import SfMSceneOptions, sfm_scene
+    from conmax3d.bench.sfm_scene import sfm_scene
     from conmax3d.cache import default_cache_dir
     from conmax3d.sources import open_source
 
@@ -286,13 +286,9 @@ def _open_scene(
     frames = open_source(path, long_side=config.select_long_side, **config.source_params)
     if frames.cameras is not None:
         return frames, {}
-    try:
-        opts = SfMSceneOptions(**config.sfm)
-    except TypeError as exc:
-        raise UsageError(f"invalid sfm options {config.sfm}: {exc}") from None
     cache = Path(config.cache_dir) if config.cache_dir else default_cache_dir()
     posed, info = sfm_scene(
-        path, frames, opts, cache, source_params=config.source_params, progress=cb
+        path, frames, config.sfm_options(), cache, source_params=config.source_params, progress=cb
     )
     return posed, {"sfm": info}
 

@@ -55,6 +55,10 @@ def test_phase_and_variant_plans(tmp_path: Path) -> None:
         )
     with pytest.raises(UsageError, match="holdout protocol"):
         BenchConfig(scenes=["x"], methods=["uniform"], protocol="complement", variants=["blur"])
+    with pytest.raises(UsageError, match="invalid sfm options"):
+        BenchConfig(scenes=["x"], methods=["uniform"], sfm={"long_sid": 640})
+    with pytest.raises(UsageError, match="min_registered"):
+        BenchConfig(scenes=["x"], methods=["uniform"], sfm={"min_registered": 2})
     with pytest.raises(UsageError, match="invalid variant"):
         BenchConfig(scenes=["x"], methods=["uniform"], variants=["rain"])
 
