@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -50,9 +51,17 @@ class Selection:
         return selection_document(self)
 
     def save(
-        self, out: str | os.PathLike[str], *, link: bool = False, overwrite: bool = False
+        self,
+        out: str | os.PathLike[str],
+        *,
+        link: bool = False,
+        overwrite: bool = False,
+        finish: Callable[[Path], object] | None = None,
     ) -> Path:
-        """Write selection.json, images/, image_list.txt and format extras into ``out``."""
+        """Write selection.json, images/, image_list.txt and format extras into ``out``.
+
+        See :func:`conmax3d.outputs.write.write_selection`.
+        """
         from conmax3d.outputs.write import write_selection
 
-        return write_selection(self, Path(out), link=link, overwrite=overwrite)
+        return write_selection(self, Path(out), link=link, overwrite=overwrite, finish=finish)

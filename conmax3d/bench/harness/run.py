@@ -21,6 +21,16 @@ Protocols:
       pick from the remaining frames (``SelectContext.pool``).
     * ``complement`` (the ConMax3D paper's): selectors pick from all frames and the test
       views are all frames not selected.
+    * ``holdout-phases``: the holdout grid at each offset of ``holdout_phases`` (at least
+      4), one run per phase (folder suffix ``_p<offset>``), the same test views for every
+      method within a phase; the summary reports the mean over phases and their spread.
+
+Scenes without poses (a video, an image folder) are reconstructed once by SfM
+(:mod:`conmax3d.bench.harness.sfm_scene`, cached by content); unregistered frames leave pool and
+test set and are counted in ``config.json["scene_info"]["sfm"]``. A scene that cannot be
+opened or reconstructed gets an ``error.json`` (stage "scene") in each of its runs, and the
+benchmark goes on. Stress variants (:mod:`conmax3d.bench.harness.variants`) run as scene
+``<scene>@<variant>``: the pool is stressed, the test views are the clean originals.
 
 ``seeds`` apply to the methods in ``seeded_methods`` (random); the other methods are
 deterministic and run with the first seed only. ``trainer_seeds`` apply to every method,
@@ -52,12 +62,13 @@ from conmax3d.bench.harness.config import (  # noqa: F401  (re-exported: the har
     selector_name,
 )
 from conmax3d.bench.splat.base import Backend, TrainContext
-from conmax3d.errors import ConMax3DError, InputError, UsageError
+from conmax3d.errors import ConMax3DError, UsageError
 from conmax3d.outputs.write import jsonable
 from conmax3d.progress import ProgressCallback, no_progress
 
 if TYPE_CHECKING:
     from conmax3d.bench.harness.scenes import BenchScene
+    from conmax3d.sources.base import FrameSet
 
 log = logging.getLogger(__name__)
 
@@ -83,7 +94,7 @@ def run_settings(config: BenchConfig, backend: Backend, method: str) -> dict[str
     settings = jsonable(
         {
             "protocol": config.protocol,
-            "holdout_every": config.holdout_every if config.protocol == "holdout" else None,
+            "holdout_every": config.holdout_every if config.protocol != "complement" else None,
             "long_side": config.long_side,
             "select_long_side": config.select_long_side,
             "source_params": config.source_params,
@@ -98,6 +109,10 @@ def run_settings(config: BenchConfig, backend: Backend, method: str) -> dict[str
     if config.protocol == "holdout" and config.holdout_offset:
         # Only when set, so that runs recorded before the option existed stay valid.
         settings["holdout_offset"] = config.holdout_offset
+    if config.variants != ["clean"]:
+        settings["variant_seed"] = config.variant_seed
+    if config.sfm:
+        settings["sfm"] = jsonable(config.sfm)
     return settings
 
 
@@ -116,6 +131,45 @@ def _is_done(folder: Path, settings: dict[str, Any]) -> bool:
     return True
 
 
+def preflight(config: BenchConfig, backend: Backend, results_dir: Path) -> None:
+    """Check every requirement of ``config`` before the first run: minutes of training must
+    not end in a missing file.
+
+    Checked: the LPIPS weights of ``config.lpips`` (present and with the expected hash),
+    the backend's own requirements (its ``check()``: compiler, CUDA, packages), and that
+    every scene exists and is a readable kind of input.
+
+    Raises:
+        ConMax3DError: One line listing every problem found.
+    """
+    from conmax3d.bench.metrics.lpips import load_weights
+    from conmax3d.sources import detect_kind
+
+    problems: list[str] = []
+    for net in config.lpips:
+        try:
+            load_weights(net)
+        except ConMax3DError as exc:
+            problems.append(str(exc))
+    check = getattr(backend, "check", None)
+    if callable(check):
+        problems += list(check())
+    for scene in config.scenes:
+        if scene.startswith(SYNTHETIC_PREFIX):
+            continue  # generated into the results folder
+        path = resolve_scene(scene, config.data_dir, results_dir)
+        if not path.exists():
+            where = "" if Path(scene).is_absolute() else " (set --data-dir or $CONMAX3D_DATA)"
+            problems.append(f"scene {scene}: {path} does not exist{where}")
+            continue
+        try:
+            detect_kind(path)
+        except ConMax3DError as exc:
+            problems.append(f"scene {scene}: {exc}")
+    if problems:
+        raise ConMax3DError("cannot start the benchmark: " + "; ".join(problems))
+
+
 def run_bench(
     config: BenchConfig,
     results_dir: str | os.PathLike[str],
@@ -125,6 +179,8 @@ def run_bench(
     backend: Backend | None = None,
 ) -> list[Path]:
     """Run the benchmark and return the folders of every planned run, in plan order.
+
+    Before the first run, :func:`preflight` checks the weights, backend and scenes.
 
     A run is skipped when its ``metrics.json`` exists and was made with the same settings
     (resolution, iterations, backend and selector parameters...; see :func:`run_settings`);
@@ -151,7 +207,6 @@ def run_bench(
     from conmax3d.outputs.write import selection_document
     from conmax3d.pipeline.select import select
     from conmax3d.registry import SELECTORS
-    from conmax3d.sources import open_source
 
     cb = progress or no_progress
     root = Path(results_dir)
@@ -166,29 +221,36 @@ def run_bench(
     runs = plan_runs(config)
     settings = {m: run_settings(config, backend, m) for m in config.methods}
     todo = [r for r in runs if overwrite or not _is_done(r.folder(root), settings[r.method])]
+    if todo:
+        preflight(config, backend, root)
     log.info("benchmark: %d runs, %d to do", len(runs), len(todo))
     done = 0
     cb("bench", 0, len(todo))
     for scene in config.scenes:
-        pending = [r for r in todo if r.scene == scene_name(scene)]
+        base = scene_name(scene)
+        pending = [r for r in todo if r.scene.split("@", 1)[0] == base]
         if not pending:
             continue
-        path = resolve_scene(scene, config.data_dir, root)
-        frames = open_source(path, long_side=config.select_long_side, **config.source_params)
-        if frames.cameras is None:
-            raise InputError(f"{path}: the scene has no camera poses; cannot benchmark")
-        pool, test = (
-            holdout_split(frames.names, config.holdout_every, config.holdout_offset)
-            if config.protocol == "holdout"
-            else (None, None)
-        )
-        groups: dict[tuple[str, int, int], list[RunSpec]] = {}
+        try:
+            frames, scene_extra = _open_scene(scene, config, root, cb)
+        except ConMax3DError as exc:  # an undecodable video, an SfM that failed...
+            for r in pending:
+                _record_error(r.folder(root), "scene", exc)
+            done += len(pending)
+            cb("bench", done, len(todo))
+            continue
+        splits: dict[tuple[str, int | None], Any] = {}
+        groups: dict[tuple[str, str, int, int, int | None], list[RunSpec]] = {}
         for r in pending:
-            groups.setdefault((r.method, r.k, r.seed), []).append(r)
-        for (method, k, seed), group in groups.items():
+            groups.setdefault((r.scene, r.method, r.k, r.seed, r.phase), []).append(r)
+        for (run_scene, method, k, seed, phase), group in groups.items():
+            variant = run_scene.partition("@")[2] or "clean"
             try:
+                if (variant, phase) not in splits:
+                    splits[(variant, phase)] = _split(frames, config, variant, phase, root, base)
+                vframes, pool, test, variant_info = splits[(variant, phase)]
                 sel = select(
-                    frames,
+                    vframes,
                     k,
                     method=selector_name(method),
                     params=config.method_params.get(method),
@@ -203,7 +265,7 @@ def run_bench(
                 )
                 t0 = time.perf_counter()
                 bscene = build_bench_scene(
-                    frames,
+                    vframes,
                     sel.indices,
                     test_idx,
                     long_side=config.long_side,
@@ -211,6 +273,7 @@ def run_bench(
                     max_points=config.max_points,
                 )
                 t_scene = time.perf_counter() - t0
+                bscene.info.update(scene_extra, **variant_info)
             except ConMax3DError as exc:
                 for r in group:
                     _record_error(r.folder(root), "select", exc)
@@ -240,6 +303,50 @@ def run_bench(
                 done += 1
                 cb("bench", done, len(todo))
     return [r.folder(root) for r in runs]
+
+
+def _open_scene(
+    scene: str, config: BenchConfig, root: Path, cb: ProgressCallback
+) -> tuple[FrameSet, dict[str, Any]]:
+    """The scene's frames with cameras: the source's own, else from SfM (cached)."""
+    from conmax3d.bench.harness.sfm_scene import sfm_scene
+    from conmax3d.cache import default_cache_dir
+    from conmax3d.sources import open_source
+
+    path = resolve_scene(scene, config.data_dir, root)
+    frames = open_source(path, long_side=config.select_long_side, **config.source_params)
+    if frames.cameras is not None:
+        return frames, {}
+    cache = Path(config.cache_dir) if config.cache_dir else default_cache_dir()
+    posed, info = sfm_scene(
+        path, frames, config.sfm_options(), cache, source_params=config.source_params, progress=cb
+    )
+    return posed, {"sfm": info}
+
+
+def _split(
+    frames: FrameSet,
+    config: BenchConfig,
+    variant: str,
+    phase: int | None,
+    root: Path,
+    base: str,
+) -> tuple[FrameSet, list[int] | None, list[int] | None, dict[str, Any]]:
+    """``(frames, pool, test, info)`` of one variant and holdout phase of a scene."""
+    if config.protocol == "complement":
+        return frames, None, None, {}
+    offset = config.holdout_offset if phase is None else phase
+    pool, test = holdout_split(frames.names, config.holdout_every, offset)
+    info: dict[str, Any] = {} if phase is None else {"holdout_phase": phase}
+    if variant == "clean":
+        return frames, pool, test, info
+    from conmax3d.bench.harness.variants import stressed_frames
+
+    folder = root / "_scenes" / f"{base}@{variant}_o{offset}"
+    vframes, vpool, vtest, vinfo = stressed_frames(
+        frames, pool, test, variant, config.variant_seed, folder
+    )
+    return vframes, vpool, vtest, {**info, **vinfo}
 
 
 def _record_error(folder: Path, stage: str, exc: Exception) -> None:
