@@ -35,7 +35,8 @@ def test_check_output_folder_refuses_files_and_non_empty_folders(tmp_path):
         check_output_folder(tmp_path / "file")
     with pytest.raises(InputError, match="not empty"):
         check_output_folder(tmp_path)
-    check_output_folder(tmp_path, overwrite=True)
+    with pytest.raises(InputError, match="not a previous conmax3d output"):
+        check_output_folder(tmp_path, overwrite=True)  # --overwrite replaces only those
 
 
 def test_document_and_folder_of_a_selection(synthetic_scene, tmp_path):

@@ -175,7 +175,7 @@ def output_is_a_file(tmp: Path) -> Case:
     write_images(tmp / "in", 3)
     (tmp / "o.txt").write_text("x")
     return Case(
-        select_args(tmp / "in", tmp / "o.txt"), 2, "not a folder", [tmp / "in", tmp / "o.txt"]
+        select_args(tmp / "in", tmp / "o.txt"), 1, "not a folder", [tmp / "in", tmp / "o.txt"]
     )
 
 

@@ -7,7 +7,7 @@ import time
 from pathlib import Path
 
 import pytest
-from tests.bench.test_harness_run import MeanImageBackend
+from tests.bench.harness.test_harness_run import MeanImageBackend
 
 from conmax3d.bench.harness.run import BenchConfig, run_bench
 from conmax3d.bench.splat.backends import GsplatCUDA

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 import pytest
 from PIL import Image
-from tests.bench.test_harness_run import MeanImageBackend
+from tests.bench.harness.test_harness_run import MeanImageBackend
 
 from conmax3d.bench.harness.run import BenchConfig, plan_runs, run_bench
 from conmax3d.errors import UsageError
