@@ -27,14 +27,21 @@ log = logging.getLogger("conmax3d")
 
 
 class _Bars:
-    """Turns progress callbacks into tqdm bars, one per stage."""
+    """Turns progress callbacks into tqdm bars, one per stage (each with the time left);
+    plain lines when stderr is not a terminal (:mod:`conmax3d.progress_lines`)."""
 
     def __init__(self, enabled: bool) -> None:
+        from conmax3d.progress_lines import ProgressLines
+
         self.enabled = enabled
         self.bars: dict[str, Any] = {}
+        self.lines = None if sys.stderr.isatty() else ProgressLines(sys.stderr)
 
     def __call__(self, stage: str, done: int, total: int) -> None:
         if not self.enabled:
+            return
+        if self.lines is not None:
+            self.lines(stage, done, total)
             return
         from tqdm import tqdm
 
@@ -122,6 +129,40 @@ def _add_select(sub: argparse._SubParsersAction) -> None:
     )
     o.add_argument("--cache", default=None, help="cache folder (default ~/.cache/conmax3d)")
     o.add_argument("--no-cache", action="store_true", help="disable the cache")
+    _add_executor_flags(p)
+
+
+def _add_executor_flags(p: argparse.ArgumentParser) -> None:
+    x = p.add_argument_group("compute")
+    x.add_argument(
+        "--executor",
+        default="local",
+        choices=["local", "ray"],
+        help="where per-item work runs: local processes (default) or a Ray cluster",
+    )
+    x.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="local: worker processes (default one per core; 1: this process only); "
+        "ray: CPUs of the local Ray instance it starts",
+    )
+    x.add_argument(
+        "--ray-address",
+        default=None,
+        help="--executor ray: cluster address (auto, ray://HEAD:10001); default a local Ray",
+    )
+
+
+def _executor(a: argparse.Namespace, *, default_workers: int = 0) -> Any:
+    from conmax3d.parallel import make_executor
+
+    if a.ray_address and a.executor != "ray":
+        raise UsageError("--ray-address needs --executor ray")
+    params: dict[str, Any] = {"workers": default_workers if a.workers is None else a.workers}
+    if a.executor == "ray":
+        params["address"] = a.ray_address
+    return make_executor(a.executor, **params)
 
 
 def _selector_params(a: argparse.Namespace) -> dict[str, Any]:
@@ -203,6 +244,7 @@ def cmd_select(a: argparse.Namespace) -> int:
         fps=a.fps,
         max_frames=a.max_frames,
         progress=bars,
+        executor=_executor(a),
     )
     sel.save(out, link=a.link, overwrite=a.overwrite)
     if a.report:
@@ -247,6 +289,7 @@ def cmd_list(a: argparse.Namespace) -> int:
 
 def cmd_bench(a: argparse.Namespace) -> int:
     from conmax3d.bench import harness
+    from conmax3d.parallel import Resources
 
     if a.config == "summarize":
         if not a.results:
@@ -261,7 +304,15 @@ def cmd_bench(a: argparse.Namespace) -> int:
     if a.data_dir:
         cfg.data_dir = a.data_dir
     results = Path(a.results or "bench_results")
-    runs = harness.run_bench(cfg, results, overwrite=a.overwrite, progress=_Bars(not a.quiet))
+    runs = harness.run_bench(
+        cfg,
+        results,
+        overwrite=a.overwrite,
+        progress=_Bars(not a.quiet),
+        # Trainings use every core themselves: locally they run one after another.
+        executor=_executor(a, default_workers=1),
+        resources=Resources(cpus=a.task_cpus or float(cfg.threads or 1), gpus=a.task_gpus),
+    )
     print(f"{len(runs)} runs in {results}; summary: {summarize(results)}")
     return 0
 
@@ -305,6 +356,9 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="folder relative scene paths resolve against (default $CONMAX3D_DATA)",
     )
+    _add_executor_flags(b)
+    b.add_argument("--task-cpus", type=float, default=None, help="CPUs per training task")
+    b.add_argument("--task-gpus", type=float, default=0.0, help="GPUs per training task")
     sub.add_parser("list", help="list the registered components")
     return parser
 

@@ -136,6 +136,8 @@ def run_bench(
     overwrite: bool = False,
     progress: ProgressCallback | None = None,
     backend: Backend | None = None,
+    executor: Any = None,
+    resources: Any = None,
 ) -> list[Path]:
     """Run the benchmark and return the folders of every planned run, in plan order.
 
@@ -153,6 +155,11 @@ def run_bench(
         progress: Callback; stage "bench" counts runs, inner stages are passed through.
         backend: An already built backend to use instead of creating ``config.backend``
             from the registry (its ``name`` must equal ``config.backend``).
+        executor: Where the trainings run (:mod:`conmax3d.parallel`; default ``local``
+            with one worker: one training after another, each using every core). With
+            ``ray`` each training is a Ray task; the records are the same.
+        resources: What one training reserves on the executor (default: ``threads``
+            CPUs, or 1, and no GPU).
 
     Returns:
         One folder per planned run; finished runs hold ``metrics.json``, failed ones
@@ -181,6 +188,10 @@ def run_bench(
     log.info("benchmark: %d runs, %d to do", len(runs), len(todo))
     done = 0
     cb("bench", 0, len(todo))
+    from conmax3d.parallel import Resources, make_executor
+
+    ex = make_executor(executor, **({} if executor else {"workers": 1}))
+    res = resources or Resources(cpus=float(config.threads or 1))
     for scene in config.scenes:
         pending = [r for r in todo if r.scene == scene_name(scene)]
         if not pending:
@@ -232,26 +243,68 @@ def run_bench(
             sel_doc = selection_document(sel)
             sel_doc["test_indices"] = list(test_idx)
             sel_doc["test_names"] = bscene.test_names
-            for r in group:
-                ctx = TrainContext(seed=r.trainer_seed, progress=cb, threads=config.threads)
-                try:
-                    _run_one(
-                        r,
-                        root,
-                        config,
-                        backend,
-                        bscene,
-                        sel_doc,
-                        sel.timings,
-                        t_scene,
-                        ctx,
-                        settings[method],
-                    )
-                except ConMax3DError as exc:
-                    _record_error(r.folder(root), "train", exc)
+            shared = _TrainShared(
+                root,
+                config,
+                backend,
+                bscene,
+                sel_doc,
+                sel.timings,
+                t_scene,
+                settings[method],
+                # A callback cannot reach this process from another one.
+                progress=no_progress if ex.remote else cb,
+            )
+
+            def finished(_pos: int, _value: Any) -> None:
+                nonlocal done
                 done += 1
                 cb("bench", done, len(todo))
+
+            ex.map(
+                _train_task,
+                shared,
+                group,
+                on_result=finished,
+                label=lambda r: f"run {r.folder(root)}",
+                resources=res,
+            )
     return [r.folder(root) for r in runs]
+
+
+@dataclasses.dataclass
+class _TrainShared:
+    """What every training of one selection needs (sent to each worker once)."""
+
+    root: Path
+    config: BenchConfig
+    backend: Backend
+    bscene: BenchScene
+    sel_doc: dict[str, Any]
+    sel_timings: dict[str, float]
+    t_scene: float
+    settings: dict[str, Any]
+    progress: ProgressCallback = no_progress
+
+
+def _train_task(s: _TrainShared, r: RunSpec) -> None:
+    """One training and its records; a ConMax3DError becomes the run's error.json."""
+    ctx = TrainContext(seed=r.trainer_seed, progress=s.progress, threads=s.config.threads)
+    try:
+        _run_one(
+            r,
+            s.root,
+            s.config,
+            s.backend,
+            s.bscene,
+            s.sel_doc,
+            s.sel_timings,
+            s.t_scene,
+            ctx,
+            s.settings,
+        )
+    except ConMax3DError as exc:
+        _record_error(r.folder(s.root), "train", exc)
 
 
 def _record_error(folder: Path, stage: str, exc: Exception) -> None:

@@ -15,11 +15,15 @@ import numpy as np
 
 from conmax3d.cache import Cache, cached
 from conmax3d.embedders.base import Embedder
+from conmax3d.parallel.executors import Executor
 from conmax3d.progress import ProgressCallback, no_progress
 from conmax3d.segmenters.base import Segmenter
 from conmax3d.sources.base import FrameSet
 
 CACHE_VERSION = 1
+#: Progress stage of the per-frame work (each frame is decoded, segmented and embedded in
+#: one task, so the three advance together).
+STAGE = "frames"
 
 
 @dataclass
@@ -151,13 +155,23 @@ def compute_segments(
     bitmap_scale: int = 4,
     cache: Cache | None = None,
     progress: ProgressCallback = no_progress,
+    executor: Executor | None = None,
 ) -> SegmentTable:
     """Segment and embed every frame, reusing cached masks and embeddings.
 
     The masks' cache key is the frame's content hash, the working size and the
     segmenter's parameters; the embeddings' key adds the embedder's parameters. So a
-    new ``k``, ``min_cluster_size`` or bitmap scale recomputes neither.
+    new ``k``, ``min_cluster_size`` or bitmap scale recomputes neither. The assembled
+    table is cached too (:mod:`conmax3d.pipeline.table_cache`), so that a warm run reads
+    one entry instead of every frame's masks.
+
+    Frames are processed by ``executor`` (default: the ``local`` executor, one process
+    per core); the result does not depend on which executor or how many workers.
     """
+    from conmax3d.parallel import make_executor
+    from conmax3d.pipeline.frame_task import FrameShared, frame_task
+    from conmax3d.pipeline.table_cache import load_table, store_table, table_key
+
     hw = bitmap_size(frames.size, bitmap_scale)
     seg_key: dict[str, Any] = {
         "v": CACHE_VERSION,
@@ -166,36 +180,65 @@ def compute_segments(
     }
     emb_key = {**seg_key, "embedder": embedder.params()}
     t = {"decode": 0.0, "segment": 0.0, "embed": 0.0}
-    parts: dict[str, list[np.ndarray]] = {
-        k: [] for k in ("frame", "area", "bbox", "bitmaps", "embeddings")
-    }
-    thumbs = np.zeros((len(frames), *hw, 3), dtype=np.uint8)
     n = len(frames)
-    for stage in ("decode", "segment", "embed"):
-        progress(stage, 0, n)
-    for i in range(n):
-        masks, thumbs[i], emb = _frame_segments(
-            frames, i, segmenter, embedder, hw, seg_key, emb_key, cache, t
-        )
-        if masks.shape[0]:
-            parts["frame"].append(np.full(masks.shape[0], i, dtype=np.int32))
-            parts["area"].append(masks.reshape(masks.shape[0], -1).sum(1).astype(np.int32))
-            parts["bbox"].append(_mask_boxes(masks))
-            parts["bitmaps"].append(downsample_masks(masks, hw))
-            parts["embeddings"].append(emb)
-        for stage in ("decode", "segment", "embed"):
-            progress(stage, i + 1, n)
+    hashes = [frames.content_hash(i) for i in range(n)]
+    tkey = table_key(emb_key, hw, hashes)
+    found = load_table(cache, tkey, hw)
+    if found is not None:
+        progress(STAGE, n, n)
+        return found
+    per_frame: list[dict[str, Any] | None] = [None] * n
+    done = 0
 
-    def cat(name: str, empty: np.ndarray) -> np.ndarray:
-        return np.concatenate(parts[name]) if parts[name] else empty
+    def collect(i: int, r: dict[str, Any]) -> None:
+        nonlocal done
+        per_frame[i] = r
+        for name, sec in r["timings"].items():
+            t[name] += sec
+        if cache is not None:
+            cache.hits += r["hits"]
+            cache.misses += r["misses"]
+        done += 1
+        progress(STAGE, done, n)
 
-    dims = parts["embeddings"][0].shape[1] if parts["embeddings"] else 1
-    return SegmentTable(
-        frame=cat("frame", np.zeros(0, np.int32)),
-        area=cat("area", np.zeros(0, np.int32)),
-        bbox=cat("bbox", np.zeros((0, 4), np.int32)),
-        bitmaps=cat("bitmaps", np.zeros((0, *hw), bool)),
-        embeddings=cat("embeddings", np.zeros((0, dims), np.float32)),
-        thumbs=thumbs,
-        timings=t,
+    progress(STAGE, 0, n)
+    shared = FrameShared(frames, segmenter, embedder, hw, seg_key, emb_key, cache)
+    make_executor(executor).map(
+        frame_task,
+        shared,
+        list(range(n)),
+        on_result=collect,
+        label=lambda i: f"frame {frames.records[i].name}",
     )
+    table = _assemble(per_frame, hw)
+    table.timings = t
+    store_table(cache, tkey, table)
+    return table
+
+
+def _assemble(per_frame: list[dict[str, Any] | None], hw: tuple[int, int]) -> SegmentTable:
+    """One table from the frames' results, in frame order, freeing each as it is copied.
+
+    The arrays are allocated once at their final size, so the peak is the table plus one
+    frame's results, not twice the table.
+    """
+    counts = [0 if r is None else int(r["area"].shape[0]) for r in per_frame]
+    total = sum(counts)
+    dims = next((r["embeddings"].shape[1] for r in per_frame if r and r["area"].shape[0]), 1)
+    out = SegmentTable(
+        frame=np.repeat(np.arange(len(per_frame), dtype=np.int32), counts),
+        area=np.zeros(total, np.int32),
+        bbox=np.zeros((total, 4), np.int32),
+        bitmaps=np.zeros((total, *hw), bool),
+        embeddings=np.zeros((total, dims), np.float32),
+        thumbs=np.zeros((len(per_frame), *hw, 3), np.uint8),
+    )
+    at = 0
+    for i, r in enumerate(per_frame):
+        assert r is not None  # the executor returned every frame, or raised
+        out.thumbs[i] = r["thumb"]
+        for name in ("area", "bbox", "bitmaps", "embeddings"):
+            getattr(out, name)[at : at + counts[i]] = r[name]
+        at += counts[i]
+        per_frame[i] = None
+    return out

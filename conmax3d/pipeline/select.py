@@ -86,6 +86,7 @@ def select(
     fps: float | None = None,
     max_frames: int | None = None,
     progress: ProgressCallback = no_progress,
+    executor: Any = None,
 ) -> Selection:
     """Select ``k`` frames of a video, image folder or scene for 3D reconstruction.
 
@@ -105,6 +106,9 @@ def select(
         every, fps, max_frames: Video pre-sampling (none given: at most
             ``DEFAULT_VIDEO_FRAMES`` frames, evenly spread over the clip).
         progress: Progress callback.
+        executor: Where per-frame work runs: an executor (:mod:`conmax3d.parallel`), a
+            registered name (``"local"``, ``"ray"``), or None for ``local`` with one
+            worker per core. The picks do not depend on it.
 
     Returns:
         The :class:`Selection`; call ``.save(out_dir)`` to write it.
@@ -170,6 +174,7 @@ def select(
         cache=Cache(cache_root) if use_cache else None,
         progress=progress,
         workdir=cache_root / "work",
+        executor=executor,
     )
     result = selector.select(frames, min(k, n_pool), ctx)
     result.params = {**result.params, "seed": seed}

@@ -32,6 +32,7 @@ class SelectContext:
         cache: On-disk cache of per-frame work (masks, embeddings, SfM), or None.
         progress: Progress callback; only the CLI turns it into bars.
         workdir: Scratch folder the selector may write to (e.g. an SfM workspace).
+        executor: Where per-frame work runs (:mod:`conmax3d.parallel`; None: ``local``).
     """
 
     seed: int = 0
@@ -39,6 +40,7 @@ class SelectContext:
     cache: Cache | None = None
     progress: ProgressCallback = no_progress
     workdir: Path | None = None
+    executor: Any = None
 
     def rng(self) -> np.random.Generator:
         return np.random.default_rng(self.seed)

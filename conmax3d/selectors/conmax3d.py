@@ -14,7 +14,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from conmax3d.concepts.hdbscan import REDUCTIONS, cluster_concepts
+from conmax3d.concepts.cached import cached_concepts
+from conmax3d.concepts.hdbscan import REDUCTIONS
 from conmax3d.errors import check_choice, check_float, check_int
 from conmax3d.registry import EMBEDDERS, SEGMENTERS, SELECTORS
 from conmax3d.selectors.base import Pick, SelectContext, SelectionResult
@@ -116,10 +117,12 @@ class ConMax3D:
             bitmap_scale=self.bitmap_scale,
             cache=ctx.cache,
             progress=ctx.progress,
+            executor=ctx.executor,
         )
         timings = dict(table.timings)
         t0 = time.perf_counter()
-        concepts = cluster_concepts(
+        concepts = cached_concepts(
+            ctx.cache,
             table.embeddings,
             n_frames=len(frames),
             min_cluster_size=self.min_cluster_size,

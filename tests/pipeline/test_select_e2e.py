@@ -56,6 +56,9 @@ def test_corrupt_cache_entry_is_recomputed(synthetic_scene, tmp_path):
     sel = conmax3d.select(synthetic_scene, k=3, params=FAST, cache_dir=tmp_path / "c")
     entries = sorted((tmp_path / "c" / "embeddings").glob("*.npz"))
     entries[0].write_bytes(b"not a zip file")
+    # The assembled table would be served without reading the frames' entries.
+    for p in (tmp_path / "c" / "segment_table").glob("*.npz"):
+        p.unlink()
     again = conmax3d.select(synthetic_scene, k=3, params=FAST, cache_dir=tmp_path / "c")
     assert again.indices == sel.indices and again.result.stats["cache_misses"] == 1
 

@@ -1,0 +1,86 @@
+"""One frame's work (decode, segment, embed, cache) as a task any executor can run.
+
+:func:`frame_task` runs in a worker (a local process, a Ray task or this process) and
+returns only what the selector keeps for the whole set: the segments' areas, boxes,
+bitmaps and embeddings and the frame's thumbnail. The full-resolution masks never leave
+the worker, so what crosses process boundaries, and what the caller holds, is small.
+The cache entries it writes are the same, whichever executor runs it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from conmax3d.cache import Cache
+from conmax3d.embedders.base import Embedder
+from conmax3d.segmenters.base import Segmenter
+from conmax3d.sources.base import FrameSet
+
+
+@dataclass
+class FrameShared:
+    """What every frame task needs; sent to each worker once.
+
+    Attributes:
+        frames: The frame set (content hashes already computed, so workers read no file
+            twice).
+        segmenter: The segmenter (its model loads lazily, once per worker).
+        embedder: The embedder (same).
+        hw: Bitmap size ``(h, w)``.
+        seg_key: Cache key of the masks, without the frame.
+        emb_key: Cache key of the embeddings, without the frame.
+        cache: The cache, or None.
+    """
+
+    frames: FrameSet
+    segmenter: Segmenter
+    embedder: Embedder
+    hw: tuple[int, int]
+    seg_key: dict[str, Any]
+    emb_key: dict[str, Any]
+    cache: Cache | None
+
+
+def frame_task(shared: FrameShared, i: int) -> dict[str, Any]:
+    """Decode, segment and embed frame ``i`` through the cache; its compact arrays.
+
+    Returns:
+        ``area``, ``bbox``, ``bitmaps``, ``embeddings`` (one row per segment), ``thumb``,
+        ``timings`` (seconds decoding, segmenting, embedding) and the cache ``hits`` and
+        ``misses`` of this frame.
+    """
+    from conmax3d.pipeline.features import _frame_segments, _mask_boxes, downsample_masks
+
+    t = {"decode": 0.0, "segment": 0.0, "embed": 0.0}
+    cache = shared.cache
+    hits0, misses0 = (cache.hits, cache.misses) if cache is not None else (0, 0)
+    masks, thumb, emb = _frame_segments(
+        shared.frames,
+        i,
+        shared.segmenter,
+        shared.embedder,
+        shared.hw,
+        shared.seg_key,
+        shared.emb_key,
+        cache,
+        t,
+    )
+    hits, misses = 0, 0
+    if cache is not None:
+        # The caller adds these to its own counters (the same object, in one process).
+        hits, misses = cache.hits - hits0, cache.misses - misses0
+        cache.hits, cache.misses = hits0, misses0
+    n = masks.shape[0]
+    return {
+        "area": masks.reshape(n, -1).sum(1).astype(np.int32),
+        "bbox": _mask_boxes(masks),
+        "bitmaps": downsample_masks(masks, shared.hw),
+        "embeddings": np.asarray(emb, np.float32),
+        "thumb": thumb,
+        "timings": t,
+        "hits": hits,
+        "misses": misses,
+    }
