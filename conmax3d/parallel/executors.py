@@ -170,19 +170,16 @@ class LocalExecutor:
         pending = list(range(len(items)))
         suspects: list[int] = []  # in flight when a worker died: each is rerun alone
         deaths: dict[int, int] = {}
+        given_up: list[int] = []
         while pending or suspects:
             if suspects:
                 pos = suspects.pop(0)
                 lost, _ = self._run_pool(fn, shared, items, [pos], 1, on_result)
                 if lost:
                     deaths[pos] = deaths.get(pos, 0) + 1
-                    if deaths[pos] > self.retries:
-                        raise WorkerError(
-                            f"{label(items[pos])}: the worker process died while processing "
-                            f"it ({deaths[pos]} times alone); check free memory, or run with "
-                            "--workers 1 to see the error"
-                        )
-                    suspects.insert(0, pos)
+                    # The other items are still done, so that a rerun resumes with only
+                    # this one left.
+                    (given_up if deaths[pos] > self.retries else suspects).insert(0, pos)
                 continue
             lost, pending = self._run_pool(fn, shared, items, pending, n, on_result)
             if lost:
@@ -192,6 +189,14 @@ class LocalExecutor:
                     len(lost),
                 )
                 suspects.extend(lost)
+        if given_up:
+            pos = min(given_up)
+            more = f" (and {len(given_up) - 1} more)" if len(given_up) > 1 else ""
+            raise WorkerError(
+                f"{label(items[pos])}{more}: the worker process died while processing it, "
+                f"{deaths[pos]} times alone; check free memory, or run with --workers 1 "
+                "to see the error"
+            )
 
     def _run_pool(
         self,
