@@ -82,6 +82,7 @@ class Executor(Protocol):
         on_result: ResultFn,
         label: Callable[[Any], str] = str,
         resources: Resources | None = None,
+        prepare: Callable[[Any], None] | None = None,
     ) -> None:
         """Call ``on_result(position, fn(shared, items[position]))`` once per item.
 
@@ -92,6 +93,10 @@ class Executor(Protocol):
             on_result: Receives each result in the caller's process, in completion order.
             label: Names an item in error messages ("frame image004.png").
             resources: What one call needs (default one CPU).
+            prepare: Called on ``shared`` in this process before workers are forked from
+                it, so that they inherit what it loads (libraries, network weights)
+                instead of each loading it; executors whose workers do not share this
+                process's memory ignore it.
 
         Raises:
             WorkerError: An item's worker died more often than the executor retries.
@@ -108,6 +113,11 @@ def available_cores() -> int:
 
 
 _SHARED: Any = None
+#: fork: workers start at once with this process's imports and loaded weights (importing
+#: torch alone took 2-8 s per worker on the loaded test machine). It is safe with torch
+#: because each worker sets torch to one thread before any work, as torch's own DataLoader
+#: workers do; spawn where fork does not exist.
+_START_METHOD = "fork" if sys.platform.startswith("linux") else "spawn"
 
 
 def _init_worker(shared: Any) -> None:
@@ -161,12 +171,15 @@ class LocalExecutor:
         on_result: ResultFn,
         label: Callable[[Any], str] = str,
         resources: Resources | None = None,
+        prepare: Callable[[Any], None] | None = None,
     ) -> None:
         n = min(self.n_workers, len(items))
         if n <= 1:
             for pos, item in enumerate(items):
                 on_result(pos, fn(shared, item))
             return
+        if prepare is not None and _START_METHOD == "fork":
+            prepare(shared)
         pending = list(range(len(items)))
         suspects: list[int] = []  # in flight when a worker died: each is rerun alone
         deaths: dict[int, int] = {}
@@ -214,9 +227,6 @@ class LocalExecutor:
         """
         import multiprocessing as mp
 
-        # fork is cheap (the workers inherit the imported modules) but unsafe once torch's
-        # thread pools exist in this process; then each worker starts a fresh interpreter.
-        method = "spawn" if "torch" in sys.modules else "fork"
         todo = list(positions)
         in_flight: dict[Future[Any], int] = {}
         lost: list[int] = []
@@ -225,7 +235,7 @@ class LocalExecutor:
         limit = 2 * n
         with ProcessPoolExecutor(
             max_workers=n,
-            mp_context=mp.get_context(method),
+            mp_context=mp.get_context(_START_METHOD),
             initializer=_init_worker,
             initargs=(shared,),
         ) as pool:

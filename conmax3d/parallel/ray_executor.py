@@ -112,6 +112,7 @@ class RayExecutor:
         on_result: ResultFn,
         label: Callable[[Any], str] = str,
         resources: Resources | None = None,
+        prepare: Callable[[Any], None] | None = None,
     ) -> None:
         if not items:
             return

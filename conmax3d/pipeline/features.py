@@ -169,7 +169,7 @@ def compute_segments(
     per core); the result does not depend on which executor or how many workers.
     """
     from conmax3d.parallel import make_executor
-    from conmax3d.pipeline.frame_task import FrameShared, frame_task
+    from conmax3d.pipeline.frame_task import FrameShared, frame_task, warm_up
     from conmax3d.pipeline.table_cache import load_table, store_table, table_key
 
     hw = bitmap_size(frames.size, bitmap_scale)
@@ -209,6 +209,7 @@ def compute_segments(
         list(range(n)),
         on_result=collect,
         label=lambda i: f"frame {frames.records[i].name}",
+        prepare=warm_up,
     )
     table = _assemble(per_frame, hw)
     table.timings = t

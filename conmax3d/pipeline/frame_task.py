@@ -84,3 +84,17 @@ def frame_task(shared: FrameShared, i: int) -> dict[str, Any]:
         "hits": hits,
         "misses": misses,
     }
+
+
+def warm_up(shared: FrameShared) -> None:
+    """Load the segmenter's and the embedder's libraries and weights in this process.
+
+    Run once on a tiny image before workers are forked (``prepare`` of
+    :meth:`conmax3d.parallel.Executor.map`), so that they inherit them.
+    """
+    image = np.zeros((32, 32, 3), np.uint8)
+    image[:, 16:] = 255
+    shared.segmenter.segment(image)
+    masks = np.zeros((1, 32, 32), bool)
+    masks[0, :, :16] = True
+    shared.embedder.embed(image, masks)

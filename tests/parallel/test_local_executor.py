@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from dying_segmenter import DyingSegmenter
 
 from conmax3d.cache import Cache
 from conmax3d.embedders.color import ColorEmbedder
@@ -16,8 +17,6 @@ from conmax3d.pipeline.features import compute_segments
 from conmax3d.registry import EXECUTORS
 from conmax3d.segmenters.classical import FelzenszwalbSegmenter
 from conmax3d.sources import open_source
-
-from dying_segmenter import DyingSegmenter
 
 
 def _square(shared: int, item: int) -> int:
