@@ -159,11 +159,11 @@ def greedy_cmd() -> list[str]:
         "import json, sys, time\n"
         f"sys.path.insert(0, {str(ROOT / 'scripts')!r})\n"
         "from bench_speed import synthetic_instance\n"
-        "from conmax3d.selectors.greedy import greedy_lazy\n"
+        "from conmax3d.selectors.greedy import greedy_after\n"
         "items, n_el = synthetic_instance(10000, 1000)\n"
         "best = 1e9\n"
         "for _ in range(3):\n"
-        "    t = time.perf_counter(); greedy_lazy(items, n_el, 20)\n"
+        "    t = time.perf_counter(); greedy_after(items, n_el, len(items), [0, len(items) - 1])\n"
         "    best = min(best, time.perf_counter() - t)\n"
         "print(json.dumps(best))\n"
     )
@@ -197,7 +197,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         v = r["wall_s"] if value is None else value
         rows.append({"target": target, "what": what, "s": v, **r})
         print(
-            f"{target} | {what}: {v:.2f} s, {r['peak_mib']:.0f} MiB, load {r['load']:.1f}",
+            f"{target} | {what}: {v:.2f} s, CPU {r['cpu_s']:.1f} s, {r['peak_mib']:.0f} MiB, "
+            f"load {r['load']:.1f}",
             file=sys.stderr,
             flush=True,
         )
@@ -239,7 +240,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         r = run(greedy_cmd())
         add(
             "greedy 10,000 frames x 1,000 concepts",
-            "greedy_lazy k=20 (bench_speed.py instance), best of 3",
+            "greedy_after to exhaustion, ends forced (as select runs it), best of 3",
             r,
             json.loads(r["stdout"].strip().splitlines()[-1]),
         )
@@ -280,8 +281,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     print("|---|---|---:|---:|---:|---:|")
     for row in rows:
         print(
-            f"| {row['target']} | {row['what']} | {row['s']:.2f} | {row['peak_mib']:.0f} "
-            f"| {row['load']:.1f} |"
+            f"| {row['target']} | {row['what']} | {row['s']:.2f} | {row['cpu_s']:.1f} "
+            f"| {row['peak_mib']:.0f} | {row['load']:.1f} |"
         )
     if a.json:
         Path(a.json).write_text(
