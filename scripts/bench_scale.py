@@ -163,8 +163,9 @@ def greedy_cmd() -> list[str]:
         "items, n_el = synthetic_instance(10000, 1000)\n"
         "best = 1e9\n"
         "for _ in range(3):\n"
-        "    t = time.perf_counter(); greedy_after(items, n_el, len(items), [0, len(items) - 1])\n"
-        "    best = min(best, time.perf_counter() - t)\n"
+        "    t = time.process_time()\n"
+        "    greedy_after(items, n_el, len(items), [0, len(items) - 1])\n"
+        "    best = min(best, time.process_time() - t)\n"
         "print(json.dumps(best))\n"
     )
     return [sys.executable, "-c", code]
@@ -240,7 +241,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         r = run(greedy_cmd())
         add(
             "greedy 10,000 frames x 1,000 concepts",
-            "greedy_after to exhaustion, ends forced (as select runs it), best of 3",
+            "greedy_after to exhaustion, ends forced (as select runs it), CPU s, best of 3",
             r,
             json.loads(r["stdout"].strip().splitlines()[-1]),
         )
