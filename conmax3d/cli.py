@@ -144,8 +144,9 @@ def _add_executor_flags(p: argparse.ArgumentParser) -> None:
         "--workers",
         type=int,
         default=None,
-        help="local: worker processes (default one per core; 1: this process only); "
-        "ray: CPUs of the local Ray instance it starts",
+        help="local: worker processes (select: one per core by default; bench: 1, since "
+        "each training uses every core; 1: this process only); ray: CPUs of the local Ray "
+        "instance it starts",
     )
     x.add_argument(
         "--ray-address",

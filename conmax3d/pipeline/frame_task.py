@@ -9,6 +9,7 @@ The cache entries it writes are the same, whichever executor runs it.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from typing import Any
 
@@ -18,6 +19,8 @@ from conmax3d.cache import Cache
 from conmax3d.embedders.base import Embedder
 from conmax3d.segmenters.base import Segmenter
 from conmax3d.sources.base import FrameSet
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -92,9 +95,12 @@ def warm_up(shared: FrameShared) -> None:
     Run once on a tiny image before workers are forked (``prepare`` of
     :meth:`conmax3d.parallel.Executor.map`), so that they inherit them.
     """
-    image = np.zeros((32, 32, 3), np.uint8)
-    image[:, 16:] = 255
-    shared.segmenter.segment(image)
-    masks = np.zeros((1, 32, 32), bool)
-    masks[0, :, :16] = True
-    shared.embedder.embed(image, masks)
+    image = np.zeros((64, 64, 3), np.uint8)
+    image[:, 32:] = 255
+    masks = np.zeros((1, 64, 64), bool)
+    masks[0, :, :32] = True
+    try:
+        shared.segmenter.segment(image)
+        shared.embedder.embed(image, masks)
+    except Exception as exc:  # only a head start: the workers load what is missing
+        log.debug("warm-up before forking the workers failed: %s", exc)

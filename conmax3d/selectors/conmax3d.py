@@ -121,6 +121,7 @@ class ConMax3D:
         )
         timings = dict(table.timings)
         t0 = time.perf_counter()
+        ctx.progress("concepts", 0, 1)
         concepts = cached_concepts(
             ctx.cache,
             table.embeddings,
@@ -131,6 +132,7 @@ class ConMax3D:
             dims=self.dims,
             seed=ctx.seed,
         )
+        ctx.progress("concepts", 1, 1)
         timings["concepts"] = time.perf_counter() - t0
         labels = concepts.labels
         if self.outliers == "singleton":
