@@ -92,8 +92,10 @@ def test_a_killed_worker_is_replaced_and_its_frame_done_again(frames, tmp_path):
     got = _tables(frames, seg, cache, 2)
     assert len(list((tmp_path / "deaths").iterdir())) == 1  # a worker did die
     _same(got, _tables(frames, FelzenszwalbSegmenter(), None, 1))
-    assert cache.misses == 2 * len(frames)  # every entry computed once, none lost
-    _all_entries_load(tmp_path / "c")
+    # Every entry read or computed once. A frame that was in flight beside the dying one
+    # may have stored its entries before its result was lost; its rerun then hits them.
+    assert cache.misses + cache.hits == 2 * len(frames) and cache.hits <= 2
+    assert _all_entries_load(tmp_path / "c") == 2 * len(frames) + 1
     assert not list((tmp_path / "c").rglob("*.tmp.npz"))
 
 
