@@ -83,8 +83,14 @@ class Cache:
             with np.load(p, allow_pickle=False) as z:
                 arrays = {name: z[name] for name in z.files}
             fields = arrays.pop(_FIELDS, None)
-            if fields is None or fields.ndim != 1 or fields.dtype.kind != "U":
-                raise ValueError("not written by conmax3d (no list of its arrays)")
+            if fields is None:
+                # Written before entries listed their arrays (conmax3d 0.1): stale, not
+                # damaged, so an upgrade does not warn once per cached frame.
+                log.debug("cache entry %s predates the current layout; recomputing", p)
+                p.unlink(missing_ok=True)
+                return None
+            if fields.ndim != 1 or fields.dtype.kind != "U":
+                raise ValueError("not written by conmax3d (its list of arrays is malformed)")
             missing = sorted(set(fields.tolist()) - set(arrays))
             if missing or len(fields) != len(arrays):
                 raise ValueError(f"its arrays do not match its list (missing {missing})")

@@ -7,11 +7,11 @@ import time
 from pathlib import Path
 
 import pytest
-from tests.bench.harness.test_harness_run import MeanImageBackend
 
 from conmax3d.bench.harness.run import BenchConfig, run_bench
 from conmax3d.bench.splat.backends import GsplatCUDA
 from conmax3d.errors import ConMax3DError
+from tests.bench.harness.test_harness_run import MeanImageBackend
 
 
 def _config(tmp_path: Path, **kw) -> BenchConfig:
