@@ -24,7 +24,16 @@ ORDER = [
     "bench",
     "cli",
 ]
-CORE = {"errors", "progress", "cache", "registry", "params", "_version"}
+CORE = {
+    "errors",
+    "progress",
+    "progress_lines",
+    "cache",
+    "registry",
+    "params",
+    "parallel",
+    "_version",
+}
 
 
 def stage(module: str) -> str | None:

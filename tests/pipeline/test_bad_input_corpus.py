@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import shutil
 import struct
 import warnings
 import zlib
@@ -442,12 +443,18 @@ def damaged_extracted_video_frame(tmp: Path) -> Case:
 def cache_entry_with_wrong_arrays(tmp: Path) -> Case:
     write_images(tmp / "in", 4)
     cache = tmp / "cache"
-    extra = ("--method", "conmax3d", "--embedder", "color", "--cache", str(cache))
+    # One worker: the warning is logged where this test captures stderr (a forked worker
+    # writes to the process's own stderr, which redirect_stderr does not reach).
+    extra = ("--method", "conmax3d", "--embedder", "color", "--cache", str(cache), "--workers", "1")
 
     def poison() -> None:
         assert main(["--quiet", *select_args(tmp / "in", tmp / "first", *extra)]) == 0
+        # The assembled table would serve the rerun without reading the frame entries.
+        shutil.rmtree(cache / "segment_table")
         for f in (cache / "embeddings").glob("*.npz"):
-            np.savez(f, other=np.zeros(3))
+            # Lists an array it does not hold (an entry without a list is an older layout's,
+            # recomputed without a warning).
+            np.savez(f, other=np.zeros(3), __conmax3d_fields__=np.array(["embeddings"]))
 
     args = select_args(tmp / "in", tmp / "out", *extra)
     return Case(args, 0, "recomputing", [tmp / "in"], tmp / "out", before=poison)
@@ -457,10 +464,13 @@ def cache_entry_with_wrong_arrays(tmp: Path) -> Case:
 def cache_entry_not_a_zip(tmp: Path) -> Case:
     write_images(tmp / "in", 4)
     cache = tmp / "cache"
-    extra = ("--method", "conmax3d", "--embedder", "color", "--cache", str(cache))
+    # One worker: the warning is logged where this test captures stderr (a forked worker
+    # writes to the process's own stderr, which redirect_stderr does not reach).
+    extra = ("--method", "conmax3d", "--embedder", "color", "--cache", str(cache), "--workers", "1")
 
     def poison() -> None:
         assert main(["--quiet", *select_args(tmp / "in", tmp / "first", *extra)]) == 0
+        shutil.rmtree(cache / "segment_table")
         for f in (cache / "masks").glob("*.npz"):
             f.write_bytes(b"garbage")
 

@@ -71,6 +71,7 @@ def test_training_bar_counts_iterations(capsys):
     from conmax3d.cli import _Bars
 
     bars = _Bars(enabled=True)
+    bars.lines = None  # the tqdm bars a terminal gets (pytest's stderr is not one)
     bars("train", 0, 10)
     bars("scan", 0, 10)
     assert bars.bars["train"].unit == "it" and bars.bars["scan"].unit == "frame"
