@@ -124,11 +124,12 @@ def test_config_files_parse(tmp_path: Path) -> None:
     ):
         cfg = BenchConfig.load(root / name)
         assert cfg.methods and cfg.scenes
-    (tmp_path / "c.yaml").write_text("scenes: [x]\nmethods: [uniform]\nks: [2]\n")
-    assert BenchConfig.load(tmp_path / "c.yaml").ks == [2]
     (tmp_path / "c.toml").write_text("scenes = [")
     with pytest.raises(ConMax3DError, match="cannot parse"):
         BenchConfig.load(tmp_path / "c.toml")
+    pytest.importorskip("yaml", reason="YAML configs need conmax3d[bench]")
+    (tmp_path / "c.yaml").write_text("scenes: [x]\nmethods: [uniform]\nks: [2]\n")
+    assert BenchConfig.load(tmp_path / "c.yaml").ks == [2]
 
 
 def test_run_resume_and_summarize(data_dir: str, tmp_path: Path) -> None:

@@ -235,6 +235,7 @@ def test_random_init_points_lie_in_frustums():
 
 
 def test_tiny_scene_trains_to_psnr_floor():
+    pytest.importorskip("gsplat", reason="the trainer needs conmax3d[bench]")
     scene, gt = toy_scene()
     ctx = TrainContext(seed=0, threads=1)
     before = train_and_render(scene, ctx, TrainSettings(iterations=1), render_cpu(8))
@@ -250,6 +251,7 @@ def test_tiny_scene_trains_to_psnr_floor():
 
 
 def test_densification_cap_and_random_init():
+    pytest.importorskip("gsplat", reason="the trainer needs conmax3d[bench]")
     scene, _ = toy_scene(n_points=10)
     scene.points = scene.colors = None
     settings = TrainSettings(
@@ -267,6 +269,7 @@ def test_densification_cap_and_random_init():
 
 
 def test_registered_backends():
+    pytest.importorskip("gsplat", reason="the trainer needs conmax3d[bench]")
     from conmax3d.bench.splat.base import BACKENDS
     from conmax3d.errors import ConMax3DError, UsageError
 
