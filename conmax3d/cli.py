@@ -97,6 +97,20 @@ def _add_select(sub: argparse._SubParsersAction) -> None:
     o.add_argument("--link", action="store_true", help="symlink the images instead of copying")
     o.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
     o.add_argument(
+        "--export",
+        choices=["nerfstudio", "colmap", "llff", "all"],
+        default=None,
+        help="what to write besides images/ and image_list.txt: transforms.json "
+        "(nerfstudio), sparse/0 (colmap), poses_bounds.npy (llff); default: every one "
+        "the input can give",
+    )
+    o.add_argument(
+        "--sfm",
+        action="store_true",
+        help="run SfM (pycolmap) on the picks to write sparse/0 for an input without a "
+        "COLMAP model; says which picks did not register",
+    )
+    o.add_argument(
         "--report",
         action=argparse.BooleanOptionalAction,
         default=True,
@@ -224,6 +238,7 @@ def _summary(sel: Any, out: Path) -> str:
 
 
 def cmd_select(a: argparse.Namespace) -> int:
+    from conmax3d.cache import default_cache_dir
     from conmax3d.outputs.write import check_output_folder
     from conmax3d.pipeline import select
 
@@ -255,7 +270,15 @@ def cmd_select(a: argparse.Namespace) -> int:
     )
     # The report is written into the temporary output, so an interrupt leaves no half output.
     finish = _report_into if a.report else None
-    sel.save(out, link=a.link, overwrite=a.overwrite, finish=finish)
+    sel.save(
+        out,
+        link=a.link,
+        overwrite=a.overwrite,
+        finish=finish,
+        export=a.export,
+        sfm=a.sfm,
+        cache_dir=None if a.no_cache else a.cache or default_cache_dir(),
+    )
     if a.report and (out / "report.html").is_file():
         log.info("report: %s", out / "report.html")
     print(_summary(sel, out))

@@ -57,6 +57,9 @@ class Selection:
         link: bool = False,
         overwrite: bool = False,
         finish: Callable[[Path], object] | None = None,
+        export: str | None = None,
+        sfm: bool = False,
+        cache_dir: str | os.PathLike[str] | None = None,
     ) -> Path:
         """Write selection.json, images/, image_list.txt and format extras into ``out``.
 
@@ -64,4 +67,13 @@ class Selection:
         """
         from conmax3d.outputs.write import write_selection
 
-        return write_selection(self, Path(out), link=link, overwrite=overwrite, finish=finish)
+        return write_selection(
+            self,
+            Path(out),
+            link=link,
+            overwrite=overwrite,
+            finish=finish,
+            export=export,
+            sfm=sfm,
+            cache_dir=cache_dir,
+        )

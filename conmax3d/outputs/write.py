@@ -11,6 +11,7 @@ import datetime as _dt
 import hashlib
 import json
 import os
+import re
 import shutil
 import tempfile
 from collections.abc import Callable
@@ -116,11 +117,42 @@ OUTPUT_ENTRIES: frozenset[str] = frozenset(
         "image_list.txt",
         "poses_bounds.npy",
         "transforms.json",
+        "sparse",
+        "eval",
         "artifacts",
         "report.html",
         "report",
     }
 )
+
+
+def is_output_entry(name: str) -> bool:
+    """Whether a conmax3d output may hold ``name``: :data:`OUTPUT_ENTRIES`, or the
+    ``images_N`` alias of ``images/`` an LLFF export adds."""
+    return name in OUTPUT_ENTRIES or re.fullmatch(r"images_\d+", name) is not None
+
+
+def export_formats(sel: Selection, export: str | None, sfm: bool) -> list[str] | None:
+    """The formats to write: ``export`` (one of EXPORT_FORMATS or "all") resolved against
+    what the input can be exported as; None and "all": every one it can.
+
+    Raises:
+        InputError: A format the input cannot be exported as.
+    """
+    from conmax3d.sources.base import EXPORT_FORMATS
+
+    have = [f for f in EXPORT_FORMATS if f in sel.frames.exporters or (f == "colmap" and sfm)]
+    if export is None or export == "all":
+        return have
+    if export not in EXPORT_FORMATS:
+        raise InputError(f"--export {export}: choose {', '.join(EXPORT_FORMATS)} or all")
+    if export not in have:
+        hint = " (add --sfm to build a COLMAP model of the picks)" if export == "colmap" else ""
+        raise InputError(
+            f"this {sel.frames.kind} input cannot be exported as {export}{hint}; it can be "
+            f"exported as {', '.join(have) or 'images and image_list.txt only'}"
+        )
+    return [export]
 
 
 def input_extent(source: str | os.PathLike[str]) -> Path:
@@ -186,7 +218,7 @@ def check_output_folder(
             f"output folder {out} is not a previous conmax3d output (no selection.json): "
             "--overwrite only replaces those; choose another --out"
         )
-    foreign = sorted(p.name for p in dest.iterdir() if p.name not in OUTPUT_ENTRIES)
+    foreign = sorted(p.name for p in dest.iterdir() if not is_output_entry(p.name))
     if foreign:
         raise InputError(
             f"output folder {out} holds files conmax3d did not write ({', '.join(foreign[:3])}"
@@ -225,6 +257,9 @@ def write_selection(
     link: bool = False,
     overwrite: bool = False,
     finish: Callable[[Path], object] | None = None,
+    export: str | None = None,
+    sfm: bool = False,
+    cache_dir: str | os.PathLike[str] | None = None,
 ) -> Path:
     """Write the selection into ``out`` atomically and return ``out``.
 
@@ -236,12 +271,18 @@ def write_selection(
         finish: Called with the temporary folder once everything is written and before it
             is moved into place (the CLI writes the report there), so that an interruption
             at any point leaves either the old ``out`` or the complete new one.
+        export: The format to write (nerfstudio, colmap, llff) or "all"; None: every
+            format the input can be exported as (docs/exports.md).
+        sfm: Build ``sparse/0`` with the project's SfM on the picks (for an input without
+            a COLMAP model); the picks that do not register are added to the warnings.
+        cache_dir: Cache root for the SfM workspace (None: a temporary folder).
 
     Raises:
         InputError: ``out`` is not empty (without ``overwrite``), is not a previous output,
             is, contains or lies inside the input, or cannot be written.
     """
     _check_destination(out, sel, overwrite)
+    formats = export_formats(sel, export, sfm)
     dest = out.resolve()
     try:
         tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}.", suffix=".tmp", dir=dest.parent))
@@ -260,7 +301,12 @@ def write_selection(
             else:
                 shutil.copy2(src, dst)
         (tmp / "image_list.txt").write_text("".join(n + "\n" for n in sel.names))
-        sel.frames.export(sel.indices, tmp)
+        if sfm and "colmap" in formats:
+            from conmax3d.outputs.model import write_sfm_model
+
+            formats = [f for f in formats if f != "colmap"]
+            write_sfm_model(sel, tmp, cache_dir=cache_dir)
+        sel.frames.export(sel.indices, tmp, formats)
         if sel.result.artifacts:
             (tmp / "artifacts").mkdir()
             arrays = sel.result.artifacts

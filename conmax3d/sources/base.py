@@ -74,8 +74,12 @@ class FrameRecord:
 Loader = Callable[[Path, tuple[int, int]], np.ndarray]
 
 #: ``exporter(frames, indices, folder)`` writes a source's own files for the selected
-#: frames into an output folder (an LLFF poses_bounds.npy subset, a transforms.json).
+#: frames into an output folder whose ``images/`` already holds them under their record
+#: names (an LLFF poses_bounds.npy subset, a transforms.json, a COLMAP ``sparse/0``).
 Exporter = Callable[["FrameSet", Sequence[int], Path], None]
+
+#: The export formats (``--export``): what each tool reads from the output folder.
+EXPORT_FORMATS = ("nerfstudio", "colmap", "llff")
 
 
 @dataclass
@@ -91,8 +95,8 @@ class FrameSet:
         cameras: Cameras when the source carries poses (ConMax3D never uses them).
         colmap_dir: A COLMAP sparse model (``sparse/0``) describing these frames, if any;
             its image names are the records' source file names.
-        exporter: Writes the source's own files for a selection (see :data:`Exporter`),
-            or None when the source has none.
+        exporters: The formats this input can be exported as (a name of
+            :data:`EXPORT_FORMATS` -> :data:`Exporter`); empty when it has none.
         meta: Source-specific extras (``"poses_bounds"``: path of an LLFF poses_bounds.npy;
             ``"transforms"``: path of a nerfstudio transforms.json; ``"skipped"``: frames
             that could not be read; ``"fps"``: video frame rate; ``"downscale"``).
@@ -105,7 +109,7 @@ class FrameSet:
     loader: Loader
     cameras: Cameras | None = None
     colmap_dir: Path | None = None
-    exporter: Exporter | None = None
+    exporters: dict[str, Exporter] = field(default_factory=dict)
     meta: dict[str, Any] = field(default_factory=dict)
     _hashes: dict[int, str] = field(default_factory=dict, repr=False)
 
@@ -146,10 +150,22 @@ class FrameSet:
             self._hashes[index] = file_sha256(self.records[index].path)
         return self._hashes[index]
 
-    def export(self, indices: Sequence[int], folder: Path) -> None:
-        """Write the source's own files for the frames ``indices`` into ``folder``."""
-        if self.exporter is not None:
-            self.exporter(self, indices, folder)
+    def export(
+        self, indices: Sequence[int], folder: Path, formats: Sequence[str] | None = None
+    ) -> None:
+        """Write the files of ``formats`` (default: every format the source has) for the
+        frames ``indices`` into ``folder``.
+
+        Raises:
+            InputError: A format the source cannot write.
+        """
+        for name in self.exporters if formats is None else formats:
+            if name not in self.exporters:
+                raise InputError(
+                    f"this {self.kind} input cannot be exported as {name}: it can be exported "
+                    f"as {', '.join(self.exporters) or 'images only'}"
+                )
+            self.exporters[name](self, indices, folder)
 
     def subset(self, indices: Sequence[int]) -> FrameSet:
         """A frame set of the given frames, in the given order (a view: nothing is copied)."""

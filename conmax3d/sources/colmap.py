@@ -20,7 +20,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import struct
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -288,5 +288,67 @@ def open_colmap(
         loader=read_rgb,
         cameras=cameras,
         colmap_dir=sparse,
+        exporters={"colmap": export_sparse} if has_colmap_images(sparse) else {},
         meta=meta,
     )
+
+
+def restrict_model(rec: Any, keep: dict[str, str], size: tuple[int, int]) -> list[str]:
+    """Restrict a ``pycolmap.Reconstruction`` in place to the images ``keep`` names.
+
+    ``keep`` maps model image names to the names the images get; the other images are
+    deregistered and dropped with the cameras only they used and the points that lose
+    their track (COLMAP's own ``tear_down``). Cameras (and the 2D points) are rescaled
+    from the model's image size to ``size``, the size of the exported image files.
+
+    Returns:
+        The new names of ``keep`` that have no pose in the model.
+    """
+    posed = {im.name for im in rec.images.values() if im.has_pose}
+    for fid, frame in list(rec.frames.items()):
+        names = [rec.images[d.id].name for d in frame.image_ids if d.id in rec.images]
+        if frame.has_pose and not any(n in keep for n in names):
+            rec.deregister_frame(fid)
+    rec.tear_down()
+    for cam in rec.cameras.values():
+        if (cam.width, cam.height) != size:
+            sx, sy = size[0] / cam.width, size[1] / cam.height
+            cam.rescale(size[0], size[1])
+            for im in rec.images.values():
+                if im.camera_id == cam.camera_id:
+                    for p in im.points2D:
+                        p.xy = p.xy * np.array([sx, sy])
+    for im in rec.images.values():
+        im.name = keep.get(im.name, im.name)
+    return [new for old, new in keep.items() if old not in posed]
+
+
+def export_sparse(frames: FrameSet, indices: Sequence[int], folder: Path) -> None:
+    """Write ``sparse/0``: the input's COLMAP model restricted to the selected frames
+    (their cameras, images and the points they observe), image names those of ``images/``.
+
+    Raises:
+        InputError: The model cannot be read.
+    """
+    sparse = frames.colmap_dir
+    assert sparse is not None  # only sources with a model offer this exporter
+    rec = read_model(sparse)
+    files = [frames.records[i].source_path for i in indices]
+    idir = Path(frames.meta.get("images_dir", files[0].parent))
+    match = _match(files, idir, [im.name for im in rec.images.values()])
+    keep = {match[j]: frames.records[i].name for j, i in enumerate(indices) if j in match}
+    unposed = [frames.records[i].name for j, i in enumerate(indices) if j not in match]
+    size = tuple(frames.meta.get("native_size", frames.size))
+    unposed += restrict_model(rec, keep, (int(size[0]), int(size[1])))
+    if unposed:
+        log.warning(
+            "%s: %d of %d selected frames have no pose in the COLMAP model and are not in "
+            "sparse/0: %s",
+            sparse,
+            len(unposed),
+            len(indices),
+            ", ".join(unposed[:10]),
+        )
+    out = folder / "sparse" / "0"
+    out.mkdir(parents=True)
+    rec.write(str(out))

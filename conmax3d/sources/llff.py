@@ -23,10 +23,16 @@ import numpy as np
 from conmax3d.errors import InputError
 from conmax3d.progress import ProgressCallback
 from conmax3d.registry import SOURCES
-from conmax3d.sources.base import Cameras, FrameRecord, FrameSet
+from conmax3d.sources.base import Cameras, Exporter, FrameRecord, FrameSet
 from conmax3d.sources.imageio import read_rgb
 from conmax3d.sources.images import check_long_side, scan_images
-from conmax3d.sources.scene import check_aspect, choose_image_dir, scene_working_size, sparse_dir
+from conmax3d.sources.scene import (
+    check_aspect,
+    choose_image_dir,
+    has_colmap_images,
+    scene_working_size,
+    sparse_dir,
+)
 
 log = logging.getLogger(__name__)
 
@@ -145,18 +151,47 @@ def open_llff(
         loader=read_rgb,
         cameras=cams,
         colmap_dir=sparse_dir(root),
-        exporter=export_poses_bounds,
+        exporters=llff_exporters(sparse_dir(root)),
         meta=meta,
     )
 
 
+def llff_exporters(sparse: Path | None) -> dict[str, Exporter]:
+    """LLFF's own export, plus COLMAP's when the scene's ``sparse/0`` has poses."""
+    from conmax3d.sources.colmap import export_sparse
+
+    out: dict[str, Exporter] = {"llff": export_poses_bounds}
+    if has_colmap_images(sparse):
+        out["colmap"] = export_sparse
+    return out
+
+
 def export_poses_bounds(frames: FrameSet, indices: Sequence[int], folder: Path) -> None:
-    """Write the rows of poses_bounds.npy for the selected frames, in pick order."""
+    """Write poses_bounds.npy for the selected frames, its rows in sorted-name order.
+
+    Every LLFF loader (this one included) pairs row ``r`` with the ``r``-th image of the
+    sorted folder listing, so the rows follow the sorted names of the exported images,
+    not the pick order. ``hwf`` keeps the full-resolution values of the input, so the images
+    are also offered under the input's folder name (``images_8`` -> ``images``) for loaders
+    that are given the input's factor.
+
+    Raises:
+        InputError: A selected frame has no row in the input's poses_bounds.npy.
+    """
     meta = frames.meta
     pb = np.load(meta["poses_bounds"])
     # Rows follow the sorted original names; map by name so that skipped or thinned
     # frames keep the right rows.
     row_of = {n: r for r, n in enumerate(meta.get("poses_bounds_names", []))}
-    rows = [row_of.get(frames.records[i].source_path.name) for i in indices]
-    if rows and all(r is not None and r < pb.shape[0] for r in rows):
-        np.save(folder / "poses_bounds.npy", pb[rows])
+    order = sorted(indices, key=lambda i: frames.records[i].name)
+    rows = [row_of.get(frames.records[i].source_path.name) for i in order]
+    missing = [frames.records[i].name for i, r in zip(order, rows, strict=True) if r is None]
+    if missing or any(r is not None and r >= pb.shape[0] for r in rows):
+        raise InputError(
+            f"{meta['poses_bounds']} has no row for {', '.join(missing[:3]) or 'some frames'}: "
+            "it changed during the run? Run again"
+        )
+    np.save(folder / "poses_bounds.npy", pb[rows])
+    images_dir = Path(meta.get("images_dir", "images")).name
+    if images_dir != "images" and not (folder / images_dir).exists():
+        (folder / images_dir).symlink_to("images", target_is_directory=True)

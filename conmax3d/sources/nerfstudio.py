@@ -27,6 +27,7 @@ import json
 import logging
 import math
 import os
+import shutil
 from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
@@ -307,20 +308,70 @@ def open_nerfstudio(
         size=size,
         loader=read_rgb,
         cameras=Cameras(c2w=c2w, K=K),
-        exporter=export_transforms,
+        exporters={"nerfstudio": export_transforms},
         meta=meta,
     )
 
 
+#: At most this many frames that were not picked are exported for the val and test splits.
+EVAL_FRAMES = 8
+
+
+def eval_indices(n: int, picked: Sequence[int], count: int = EVAL_FRAMES) -> list[int]:
+    """Up to ``count`` frames that were not picked, evenly spaced over the input order."""
+    rest = [i for i in range(n) if i not in set(picked)]
+    if len(rest) <= count:
+        return rest
+    return [rest[round(j * (len(rest) - 1) / (count - 1))] for j in range(count)]
+
+
+def _absolute_paths(entry: dict[str, Any], base: Path) -> dict[str, Any]:
+    """``entry`` with its other relative ``*_path`` fields (masks, depths, a ply) made
+    absolute, since the files they name stay in the input."""
+    out = dict(entry)
+    for key, value in entry.items():
+        if key != "file_path" and key.endswith("_path") and isinstance(value, str) and value:
+            if not Path(value).is_absolute():
+                out[key] = str((base / value).resolve())
+    return out
+
+
 def export_transforms(frames: FrameSet, indices: Sequence[int], folder: Path) -> None:
-    """Write transforms.json with ``train_filenames`` set to the selected frames."""
+    """Write a transforms.json that loads from the output folder.
+
+    Every field of the input json is kept; ``frames`` holds the picks (``file_path``
+    ``images/<name>``) and up to :data:`EVAL_FRAMES` frames that were not picked, copied
+    (or linked, as the picks are) into ``eval/``; ``train_filenames`` lists the picks and
+    ``val_filenames`` / ``test_filenames`` the eval frames (the picks when every frame was
+    picked), as nerfstudio's dataparser reads them.
+    """
     path = Path(frames.meta["transforms"])
     doc = json.loads(path.read_text())
-    by_file = {
-        (path.parent / f["file_path"]).resolve(): f["file_path"]
-        for f in doc.get("frames", [])
-        if isinstance(f, dict) and isinstance(f.get("file_path"), str) and f["file_path"]
-    }
-    names = [by_file.get(frames.records[i].source_path.resolve()) for i in indices]
-    doc["train_filenames"] = [n for n in names if n is not None]
-    (folder / "transforms.json").write_text(json.dumps(doc, indent=2))
+    by_file: dict[Path, dict[str, Any]] = {}
+    for f in doc.get("frames", []):
+        if isinstance(f, dict) and _file_path(f) is not None:
+            by_file.setdefault(_resolve(path.parent, str(f["file_path"])).resolve(), f)
+    held_out = eval_indices(len(frames), indices)
+    linked = any((folder / "images" / frames.records[i].name).is_symlink() for i in indices)
+    if held_out:
+        (folder / "eval").mkdir()
+    out_frames, train, val = [], [], []
+    for sub, idx, names in (("images", indices, train), ("eval", held_out, val)):
+        for i in idx:
+            rec = frames.records[i]
+            entry = _absolute_paths(by_file.get(rec.source_path.resolve(), {}), path.parent)
+            entry["file_path"] = f"{sub}/{rec.name}"
+            if sub == "eval":
+                dst = folder / "eval" / rec.name
+                if linked:
+                    dst.symlink_to(rec.source_path.resolve())
+                else:
+                    shutil.copy2(rec.source_path, dst)
+            out_frames.append(entry)
+            names.append(entry["file_path"])
+    doc = _absolute_paths(doc, path.parent)
+    doc["frames"] = out_frames
+    doc["train_filenames"] = train
+    doc["val_filenames"] = val or list(train)
+    doc["test_filenames"] = val or list(train)
+    (folder / "transforms.json").write_text(json.dumps(doc, indent=2) + "\n")
