@@ -43,3 +43,13 @@ def test_conmax3d_options_reach_the_selector_or_are_refused(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "bad parameters for selector 'uniform'" in err and "bitmap_scale" in err
     assert not (tmp_path / "b").exists()
+
+
+def test_export_and_sfm_options(shared_data, tmp_path, capsys):
+    fern = shared_data / "nerf_llff_data" / "fern"
+    args = ["select", str(fern), "-k", "3", "--method", "random", "--quiet", "--no-cache"]
+    assert main([*args, "--out", str(tmp_path / "a"), "--export", "colmap"]) == 1
+    assert "add --sfm" in capsys.readouterr().err and not (tmp_path / "a").exists()
+    assert main([*args, "--out", str(tmp_path / "b"), "--export", "llff"]) == 0
+    assert (tmp_path / "b" / "poses_bounds.npy").is_file()
+    assert main([*args, "--out", str(tmp_path / "c"), "--export", "gsplat"]) == 2

@@ -132,7 +132,7 @@ def is_output_entry(name: str) -> bool:
     return name in OUTPUT_ENTRIES or re.fullmatch(r"images_\d+", name) is not None
 
 
-def export_formats(sel: Selection, export: str | None, sfm: bool) -> list[str] | None:
+def export_formats(sel: Selection, export: str | None, sfm: bool) -> list[str]:
     """The formats to write: ``export`` (one of EXPORT_FORMATS or "all") resolved against
     what the input can be exported as; None and "all": every one it can.
 

@@ -355,7 +355,9 @@ def export_transforms(frames: FrameSet, indices: Sequence[int], folder: Path) ->
     linked = any((folder / "images" / frames.records[i].name).is_symlink() for i in indices)
     if held_out:
         (folder / "eval").mkdir()
-    out_frames, train, val = [], [], []
+    out_frames: list[dict[str, Any]] = []
+    train: list[str] = []
+    val: list[str] = []
     for sub, idx, names in (("images", indices, train), ("eval", held_out, val)):
         for i in idx:
             rec = frames.records[i]

@@ -73,7 +73,8 @@ def test_fern_default_pipeline(tree_digest, shared_data, tmp_path):
     assert doc["input"]["size"] == [504, 378]
     pb = np.load(out / "poses_bounds.npy")
     full = np.load(scene / "poses_bounds.npy")
-    assert np.array_equal(pb, full[[p["index"] for p in doc["picks"]]])
+    # rows in sorted-name order (fern's names sort as its indices), as LLFF loaders pair them
+    assert np.array_equal(pb, full[sorted(p["index"] for p in doc["picks"])])
     st = doc["stats"]
     assert 2 <= st["n_concepts"] and 0 <= st["outlier_fraction"] < 0.8
     again = conmax3d.select(scene, k=5, cache_dir=tmp_path / "c")

@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# Build the venv that holds nerfstudio 1.1.5, whose dataparsers scripts/check_exports.py
+# runs on exported folders (tests/outputs/test_real_parsers.py, via CONMAX3D_NS_PYTHON).
+#
+#   bash scripts/make_ns_venv.sh [VENV]      (default .venv-ns)
+#   export CONMAX3D_NS_PYTHON=$PWD/.venv-ns/bin/python
+#
+# nerfstudio is installed without its dependencies (they pin old torch, gsplat, open3d,
+# and a CUDA toolchain that the parsers never use); scripts/ns-requirements.txt pins the
+# imports the dataparsers need, as frozen from a working venv. CPU torch keeps it small.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+venv=${1:-.venv-ns}
+python3 -m venv "$venv"
+# The CPU build (2.13.0+cpu): from a local wheel folder or an index given in pip's config or
+# PIP_EXTRA_INDEX_URL (e.g. https://download.pytorch.org/whl/cpu).
+"$venv/bin/pip" install --quiet "torch==2.13.0+cpu"
+"$venv/bin/pip" install --quiet --no-deps -r scripts/ns-requirements.txt
+"$venv/bin/python" -c "
+from nerfstudio.data.dataparsers.nerfstudio_dataparser import NerfstudioDataParserConfig
+from nerfstudio.data.dataparsers.colmap_dataparser import ColmapDataParserConfig
+import nerfstudio, torch
+print('nerfstudio parsers import; torch', torch.__version__)
+"
+echo "export CONMAX3D_NS_PYTHON=$(cd "$venv" && pwd)/bin/python"

@@ -1,0 +1,64 @@
+"""The exported folders load with the real parsers: scripts/check_exports.py runs
+nerfstudio 1.1.5's nerfstudio-data and colmap dataparsers (train and val splits) in the
+Python named by ``CONMAX3D_NS_PYTHON`` (scripts/make_ns_venv.sh builds it; skipped when
+unset), and pycolmap plus the LLFF convention in this one."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import conmax3d
+
+REPO = Path(__file__).resolve().parents[2]
+SCRIPT = REPO / "scripts" / "check_exports.py"
+
+
+@pytest.fixture(scope="module")
+def exported(shared_data, tmp_path_factory) -> list[Path]:
+    tmp = tmp_path_factory.mktemp("exports")
+    scenes = [
+        ("fern6", shared_data / "nerf_llff_data" / "fern", 6),
+        ("fox8", shared_data / "instant_ngp" / "fox", 8),
+        ("beer10", shared_data / "handheld_yhuoyuh" / "beer", 10),
+    ]
+    outs = []
+    for name, scene, k in scenes:
+        sel = conmax3d.select(scene, k, method="random", seed=1, cache_dir=tmp / "c")
+        outs.append(sel.save(tmp / name))
+    return outs
+
+
+def _run(python: str, folders: list[Path]) -> str:
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    proc = subprocess.run(
+        [python, str(SCRIPT), *map(str, folders)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=600,
+    )
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    return proc.stdout
+
+
+def test_pycolmap_and_llff_convention(exported):
+    text = _run(sys.executable, exported)
+    assert "OK   " in text and "FAIL" not in text
+    assert any(line.startswith("OK") and "pycolmap" in line for line in text.splitlines())
+    assert any(line.startswith("OK") and " llff:" in line for line in text.splitlines())
+
+
+def test_real_nerfstudio_parsers(exported):
+    python = os.environ.get("CONMAX3D_NS_PYTHON")
+    if not python or not Path(python).is_file():
+        pytest.skip("CONMAX3D_NS_PYTHON (a Python with nerfstudio 1.1.5) is not set")
+    text = _run(python, exported)
+    ok = [line for line in text.splitlines() if line.startswith("OK")]
+    assert any("nerfstudio-data: train 8 images" in line for line in ok), text
+    assert any("nerfstudio colmap: train" in line for line in ok), text
+    assert "FAIL" not in text
