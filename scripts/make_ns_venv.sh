@@ -12,9 +12,9 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 venv=${1:-.venv-ns}
 python3 -m venv "$venv"
-# The CPU build (2.13.0+cpu): from a local wheel folder or an index given in pip's config or
-# PIP_EXTRA_INDEX_URL (e.g. https://download.pytorch.org/whl/cpu).
-"$venv/bin/pip" install --quiet "torch==2.13.0+cpu"
+# Pinned as scripts/install.sh pins it: the CPU build (2.13.0+cpu) where pip's wheel folder
+# or index offers it (PIP_EXTRA_INDEX_URL=https://download.pytorch.org/whl/cpu elsewhere).
+"$venv/bin/pip" install --quiet "torch==2.13.0"
 "$venv/bin/pip" install --quiet --no-deps -r scripts/ns-requirements.txt
 "$venv/bin/python" -c "
 from nerfstudio.data.dataparsers.nerfstudio_dataparser import NerfstudioDataParserConfig
