@@ -142,6 +142,8 @@ def export_formats(sel: Selection, export: str | None, sfm: bool) -> list[str]:
     from conmax3d.sources.base import EXPORT_FORMATS
 
     have = [f for f in EXPORT_FORMATS if f in sel.frames.exporters or (f == "colmap" and sfm)]
+    if sfm and export not in (None, "all", "colmap"):
+        raise InputError(f"--sfm writes sparse/0, which --export {export} leaves out")
     if export is None or export == "all":
         return have
     if export not in EXPORT_FORMATS:

@@ -156,7 +156,9 @@ def test_export_option_picks_the_formats(shared_data, tmp_path):
         sel.save(tmp_path / "a", export="colmap")
     with pytest.raises(InputError, match="cannot be exported as nerfstudio"):
         sel.save(tmp_path / "b", export="nerfstudio")
-    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+    with pytest.raises(InputError, match="--sfm writes sparse/0"):
+        sel.save(tmp_path / "e", export="llff", sfm=True)
+    assert not any((tmp_path / n).exists() for n in "abe")
     beer = shared_data / "handheld_yhuoyuh" / "beer"
     out = _random(beer, 3, tmp_path).save(tmp_path / "c", export="colmap")
     assert (out / "sparse" / "0" / "images.bin").is_file()
