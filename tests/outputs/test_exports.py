@@ -176,7 +176,6 @@ def test_overwrite_replaces_an_output_with_exports(shared_data, tmp_path):
         sel.save(tmp_path / "o", overwrite=True)
 
 
-@pytest.mark.slow
 def test_sfm_writes_a_model_of_the_picks(shared_data, tmp_path):
     fern = shared_data / "nerf_llff_data" / "fern"
     sel = conmax3d.select(fern, 6, method="uniform", cache_dir=tmp_path / "c")
@@ -192,3 +191,13 @@ def test_sfm_writes_a_model_of_the_picks(shared_data, tmp_path):
     assert not (out / "poses_bounds.npy").exists()  # --export colmap writes only that
     again = open_colmap(out)
     assert sorted(again.names) == sorted(sel.names)
+
+
+def test_linked_output_links_the_eval_frames_too(shared_data, tmp_path, tree_digest):
+    fox = shared_data / "instant_ngp" / "fox"
+    before = tree_digest(fox)
+    out = _random(fox, 4, tmp_path).save(tmp_path / "fox4", link=True)
+    doc = json.loads((out / "transforms.json").read_text())
+    for name in doc["train_filenames"] + doc["val_filenames"]:
+        assert (out / name).is_symlink() and (out / name).resolve().is_relative_to(fox)
+    assert tree_digest(fox) == before
