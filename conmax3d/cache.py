@@ -5,19 +5,27 @@ frame's content hash plus the stage's parameters), so that changing ``k`` or a l
 stage's parameter recomputes nothing upstream. Entries are written atomically
 (temporary file, then rename) with the list of their arrays; an entry that fails to load or
 whose arrays do not match that list is removed and recomputed, never trusted.
+
+A writer killed between the two steps leaves its temporary file behind. Temporary names
+carry the writer's host and process id; the first write into a namespace removes the
+temporaries of this host's processes that no longer exist, and any temporary not touched
+for :data:`STALE_TMP_S` (a writer on another host of a shared cache), never a live writer's.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import logging
 import os
+import socket
 import tempfile
+import time
 import zipfile
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
@@ -30,6 +38,72 @@ Arrays = dict[str, np.ndarray]
 #: Array of an entry listing its other arrays: an entry whose arrays do not match it (or
 #: that lacks it, such as an npz from elsewhere) is evicted and recomputed.
 _FIELDS = "__conmax3d_fields__"
+
+#: A temporary file untouched this long (seconds) is an abandoned write, whatever its writer.
+STALE_TMP_S = 3600.0
+
+_TMP_SUFFIX = ".tmp"
+
+
+def _host() -> str:
+    # Dots would make the name ambiguous: the prefix is ``.<host>.<pid>.``.
+    return socket.gethostname().replace(".", "_") or "host"
+
+
+def _tmp_prefix() -> str:
+    return f".{_host()}.{os.getpid()}."
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # exists, owned by someone else
+        return True
+    return True
+
+
+def remove_stale_temporaries(
+    folder: Path, *, max_age_s: float = STALE_TMP_S, now: float | None = None
+) -> list[Path]:
+    """Remove abandoned ``*.tmp`` files in ``folder``; return those removed.
+
+    A temporary is abandoned when it names this host and a process that no longer exists,
+    or when it has not been modified for ``max_age_s`` seconds. A live writer's file is
+    never removed: its process exists, and it is being written. Another process cleaning at
+    the same time is harmless (a file already gone is skipped).
+    """
+    now = time.time() if now is None else now
+    host = _host()
+    removed: list[Path] = []
+    try:
+        entries = list(os.scandir(folder))
+    except OSError:
+        return removed
+    for e in entries:
+        if not e.name.endswith(_TMP_SUFFIX) or not e.is_file(follow_symlinks=False):
+            continue
+        parts = e.name.split(".")  # "", host, pid, random+suffix...
+        dead = (
+            len(parts) >= 4
+            and parts[1] == host
+            and parts[2].isdigit()
+            and int(parts[2]) != os.getpid()
+            and not _pid_alive(int(parts[2]))
+        )
+        try:
+            old = now - e.stat(follow_symlinks=False).st_mtime > max_age_s
+            if dead or old:
+                os.unlink(e.path)
+                removed.append(Path(e.path))
+        except FileNotFoundError:
+            continue
+        except OSError as exc:
+            log.debug("could not remove stale temporary %s: %s", e.path, exc)
+    if removed:
+        log.debug("removed %d abandoned temporary file(s) in %s", len(removed), folder)
+    return removed
 
 
 def default_cache_dir() -> Path:
@@ -45,6 +119,30 @@ def key_digest(key: Any) -> str:
     """Stable hex digest of a JSON-able key (dict keys sorted)."""
     blob = json.dumps(key, sort_keys=True, default=str, separators=(",", ":"))
     return hashlib.sha256(blob.encode()).hexdigest()[:32]
+
+
+def write_atomic(path: Path, write: bytes | Callable[[IO[bytes]], object]) -> None:
+    """Write ``path`` (``write``: its bytes, or ``write(file)``) via a temporary file renamed
+    over it.
+
+    The temporary file is removed when writing fails.
+
+    Raises:
+        OSError: The file cannot be written (nothing is left behind).
+    """
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=_tmp_prefix(), suffix=_TMP_SUFFIX)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            if isinstance(write, bytes):
+                f.write(write)
+            else:
+                write(f)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
 
 
 class Cache:
@@ -70,6 +168,7 @@ class Cache:
             )
         self.hits = 0
         self.misses = 0
+        self._swept: set[str] = set()
 
     def path(self, namespace: str, key: Any) -> Path:
         return self.root / namespace / f"{key_digest(key)}.npz"
@@ -103,13 +202,12 @@ class Cache:
     def store(self, namespace: str, key: Any, arrays: Arrays) -> None:
         """Write an entry atomically; a failure to write only logs a warning."""
         p = self.path(namespace, key)
+        listed = {**arrays, _FIELDS: np.array(sorted(arrays), dtype=str)}
         try:
-            p.parent.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(dir=p.parent, suffix=".tmp")
-            with os.fdopen(fd, "wb") as f:
-                listed = {**arrays, _FIELDS: np.array(sorted(arrays), dtype=str)}
-                np.savez(f, **listed)  # type: ignore[arg-type]  # numpy stubs
-            os.replace(tmp, p)
+            if namespace not in self._swept:
+                self._swept.add(namespace)
+                remove_stale_temporaries(p.parent)
+            write_atomic(p, lambda f: np.savez(f, **listed))  # type: ignore[arg-type]  # numpy stubs
         except OSError as exc:
             log.warning("could not write cache entry %s: %s", p, exc)
 
