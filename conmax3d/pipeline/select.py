@@ -76,6 +76,7 @@ def select(
     k = check_int("k", k, low=1)
     seed = check_int("seed", seed, low=0)
     from conmax3d.sources import detect_kind, open_source
+    from conmax3d.sources.imageio import remember_verified
 
     if isinstance(method, str):
         selector = SELECTORS.create(method, **(params or {}))
@@ -101,16 +102,17 @@ def select(
                 "--max-frames to choose)",
                 max_frames,
             )
-        frames = open_source(
-            source,
-            long_side=long_side,
-            downscale=downscale,
-            every=every,
-            fps=fps,
-            max_frames=max_frames,
-            cache_dir=cache_root,
-            progress=progress,
-        )
+        with remember_verified(cache_root if use_cache else None):
+            frames = open_source(
+                source,
+                long_side=long_side,
+                downscale=downscale,
+                every=every,
+                fps=fps,
+                max_frames=max_frames,
+                cache_dir=cache_root,
+                progress=progress,
+            )
     t_open = time.perf_counter() - t_start
     skipped = frames.meta.get("skipped") or []
     warnings = (

@@ -14,19 +14,30 @@ Every source decodes frames through :func:`read_rgb`, so all of them agree on th
   image is first centre-cropped to the requested aspect (nothing is stretched), then resized
   with Lanczos. JPEGs are decoded with DCT scaling (``Image.draft``) when the image is at least
   twice the requested size, which is much faster and visually equivalent.
+
+Verification (:func:`verify_image`) decodes a whole file to catch truncation and corruption.
+Inside :func:`remember_verified` (the pipeline uses it with its cache folder), a file that
+decoded is remembered by its path, size, modification time (ns), inode and
+:data:`VERIFY_RULES` (with Pillow's version), so the next open of the same folder decodes
+nothing; a file that changed is decoded again, and a file that failed is never remembered.
 """
 
 from __future__ import annotations
 
 import contextlib
+import json
 import logging
+import os
 import re
 import warnings
 from collections.abc import Iterator
+from contextvars import ContextVar
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from conmax3d.cache import key_digest, remove_stale_temporaries, write_atomic
 
 log = logging.getLogger(__name__)
 
@@ -126,12 +137,26 @@ def probe_size(path: str | Path) -> tuple[int, int]:
 def verify_image(path: str | Path) -> tuple[int, int]:
     """Fully decode an image (cheaply for JPEG) and return its displayed ``(width, height)``.
 
-    Truncated or corrupt files raise instead of returning a half-grey frame later.
+    Truncated or corrupt files raise instead of returning a half-grey frame later. Inside
+    :func:`remember_verified`, an unchanged file verified before is not decoded again.
 
     Raises:
         OSError, ValueError, SyntaxError: The file cannot be decoded.
     """
+    memo = _VERIFIED.get()
+    if memo is None:
+        return _verify(path)
+    # Stat before decoding: a file rewritten during the decode then no longer matches.
+    stamp = memo.stamp(path)
+    known = memo.lookup(stamp)
+    if known is not None:
+        return known
+    size = _verify(path)
+    memo.remember(stamp, size)
+    return size
 
+
+def _verify(path: str | Path) -> tuple[int, int]:
     with _quiet_pillow(), _open(path) as img:
         w, h = img.size
         if img.format == "JPEG":
@@ -142,6 +167,115 @@ def verify_image(path: str | Path) -> tuple[int, int]:
         # Only after load(): a PNG's getexif() would decode the image and hide the error.
         swap = _orientation(img) in (5, 6, 7, 8)
     return (h, w) if swap else (w, h)
+
+
+#: Bump when :func:`verify_image` accepts or sizes files differently, so that files remembered
+#: as verified under older rules are decoded again.
+VERIFY_RULES = 1
+
+
+def _rules() -> str:
+    import PIL  # the package only: its version, without loading Pillow's image machinery
+
+    return f"{VERIFY_RULES}/pillow-{PIL.__version__}"
+
+
+class VerifiedFrames:
+    """Files already verified, one JSON file per image folder under ``<cache>/verified/``.
+
+    An entry is ``name -> [size, mtime_ns, inode, width, height]``; it is used only when the
+    file's ``os.stat`` still gives the same first three and the rules are the same. Two
+    processes scanning one folder each write the whole file atomically: the last one wins,
+    and whatever the other remembered is only verified once more.
+
+    Args:
+        root: Cache root.
+    """
+
+    def __init__(self, root: str | os.PathLike[str]) -> None:
+        self.root = Path(root) / "verified"
+        self.rules = _rules()
+        self._folders: dict[Path, dict[str, list[int]]] = {}
+        self._dirty: set[Path] = set()
+
+    def _file(self, folder: Path) -> Path:
+        return self.root / f"{key_digest(str(folder))}.json"
+
+    def _entries(self, folder: Path) -> dict[str, list[int]]:
+        if folder not in self._folders:
+            entries: dict[str, list[int]] = {}
+            try:
+                data = json.loads(self._file(folder).read_text())
+                if data.get("rules") == self.rules and data.get("folder") == str(folder):
+                    entries = {
+                        str(k): [int(x) for x in v]
+                        for k, v in data["files"].items()
+                        if isinstance(v, list) and len(v) == 5
+                    }
+            except (OSError, ValueError, KeyError, TypeError, AttributeError):
+                pass  # absent, damaged or from other rules: verify every file again
+            self._folders[folder] = entries
+        return self._folders[folder]
+
+    @staticmethod
+    def stamp(path: str | Path) -> tuple[Path, str, list[int]]:
+        """``(folder, name, [size, mtime_ns, inode])`` of ``path`` (links followed).
+
+        Raises:
+            OSError: ``path`` cannot be stat-ed (missing, a dangling link).
+        """
+        p = Path(os.path.abspath(path))
+        st = os.stat(p)
+        return p.parent, p.name, [st.st_size, st.st_mtime_ns, st.st_ino]
+
+    def lookup(self, stamp: tuple[Path, str, list[int]]) -> tuple[int, int] | None:
+        """The displayed size remembered for a file of this stamp, or None (unknown, changed)."""
+        folder, name, sig = stamp
+        entry = self._entries(folder).get(name)
+        if entry is None or entry[:3] != sig:
+            return None
+        return entry[3], entry[4]
+
+    def remember(self, stamp: tuple[Path, str, list[int]], size: tuple[int, int]) -> None:
+        """Remember a file verified with this stamp, taken *before* it was decoded."""
+        folder, name, sig = stamp
+        self._entries(folder)[name] = [*sig, int(size[0]), int(size[1])]
+        self._dirty.add(folder)
+
+    def flush(self) -> None:
+        """Write the folders that changed (a failure to write only logs a warning)."""
+        for folder in sorted(self._dirty):
+            target = self._file(folder)
+            blob = {"rules": self.rules, "folder": str(folder), "files": self._folders[folder]}
+            data = json.dumps(blob, separators=(",", ":")).encode()
+            try:
+                remove_stale_temporaries(target.parent)
+                write_atomic(target, data)
+            except OSError as exc:
+                log.warning("could not remember verified frames in %s: %s", target, exc)
+        self._dirty.clear()
+
+
+_VERIFIED: ContextVar[VerifiedFrames | None] = ContextVar("conmax3d_verified", default=None)
+
+
+@contextlib.contextmanager
+def remember_verified(cache_root: str | os.PathLike[str] | None) -> Iterator[None]:
+    """Within this block, :func:`verify_image` remembers verified files under ``cache_root``.
+
+    None disables it (``--no-cache``). What was verified is written when the block ends, even
+    by an exception, so an interrupted open still saves the decoding it did.
+    """
+    if cache_root is None:
+        yield
+        return
+    memo = VerifiedFrames(cache_root)
+    token = _VERIFIED.set(memo)
+    try:
+        yield
+    finally:
+        _VERIFIED.reset(token)
+        memo.flush()
 
 
 def _to_rgb8(img: object) -> np.ndarray:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import logging
+import os
 import struct
 import zlib
 from pathlib import Path
@@ -16,8 +18,10 @@ from conmax3d.sources.imageio import (
     natural_key,
     probe_size,
     read_rgb,
+    remember_verified,
     verify_image,
 )
+from conmax3d.sources.images import open_image_folder
 
 
 def test_natural_key_orders_numbers_as_numbers_case_insensitively():
@@ -171,3 +175,118 @@ def test_truncated_and_garbage_files_raise(tmp_path):
         verify_image(tmp_path / "cut.jpg")
     with pytest.raises(OSError):
         probe_size(tmp_path / "junk.png")
+
+
+# --- remembering verified files ---------------------------------------------------------
+
+
+def _count_decodes(monkeypatch) -> list[str]:
+    """Record every real decode done by verify_image."""
+    from conmax3d.sources import imageio
+
+    seen: list[str] = []
+    real = imageio._verify
+
+    def counting(path):
+        seen.append(Path(path).name)
+        return real(path)
+
+    monkeypatch.setattr(imageio, "_verify", counting)
+    return seen
+
+
+def _png(path: Path, seed: int, w: int = 40, h: int = 30) -> Path:
+    rng = np.random.default_rng(seed)
+    Image.fromarray(rng.integers(0, 255, (h, w, 3), dtype=np.uint8)).save(path)
+    return path
+
+
+def test_a_warm_open_decodes_nothing(monkeypatch, tmp_path):
+    folder = tmp_path / "imgs"
+    folder.mkdir()
+    for i in range(4):
+        _png(folder / f"f{i}.png", i)
+    seen = _count_decodes(monkeypatch)
+    with remember_verified(tmp_path / "cache"):
+        cold = open_image_folder(folder)
+    assert sorted(seen) == ["f0.png", "f1.png", "f2.png", "f3.png"]
+    seen.clear()
+    with remember_verified(tmp_path / "cache"):
+        warm = open_image_folder(folder)
+    assert seen == []
+    assert warm.names == cold.names and warm.size == cold.size
+    # Without the memo (--no-cache) every file is decoded, as before.
+    open_image_folder(folder)
+    assert len(seen) == 4
+
+
+def test_a_file_changed_after_verification_is_verified_again(monkeypatch, tmp_path, caplog):
+    folder = tmp_path / "imgs"
+    folder.mkdir()
+    for i in range(3):
+        _png(folder / f"f{i}.png", i)
+    cache = tmp_path / "cache"
+    with remember_verified(cache):
+        open_image_folder(folder)
+    # Same size, same mtime, corrupt content: a new inode (written elsewhere, renamed over).
+    good = (folder / "f1.png").read_bytes()
+    st = os.stat(folder / "f1.png")
+    bad = tmp_path / "bad.png"
+    bad.write_bytes(good[: len(good) // 2] + b"\0" * (len(good) - len(good) // 2))
+    os.utime(bad, ns=(st.st_atime_ns, st.st_mtime_ns))
+    os.replace(bad, folder / "f1.png")
+    # Rewritten in place with another size: a new size and mtime.
+    _png(folder / "f2.png", 7, w=30, h=40)
+    seen = _count_decodes(monkeypatch)
+    with caplog.at_level(logging.WARNING), remember_verified(cache):
+        fs = open_image_folder(folder)
+    assert sorted(seen) == ["f1.png", "f2.png"]
+    assert fs.meta["skipped"] == ["f1.png"]
+    assert any("f1.png" in r.message for r in caplog.records if r.levelno == logging.WARNING)
+    # A corrupt file is never remembered: the next open decodes it again and warns again.
+    seen.clear()
+    caplog.clear()
+    with caplog.at_level(logging.WARNING), remember_verified(cache):
+        fs = open_image_folder(folder)
+    assert seen == ["f1.png"] and fs.meta["skipped"] == ["f1.png"]
+    assert any("f1.png" in r.message for r in caplog.records if r.levelno == logging.WARNING)
+
+
+def test_other_rules_or_a_damaged_memo_verify_again(monkeypatch, tmp_path):
+    from conmax3d.sources import imageio
+
+    folder = tmp_path / "imgs"
+    folder.mkdir()
+    for i in range(2):
+        _png(folder / f"f{i}.png", i)
+    cache = tmp_path / "cache"
+    with imageio.remember_verified(cache):
+        open_image_folder(folder)
+    seen = _count_decodes(monkeypatch)
+    monkeypatch.setattr(imageio, "VERIFY_RULES", imageio.VERIFY_RULES + 1)
+    with imageio.remember_verified(cache):
+        open_image_folder(folder)
+    assert len(seen) == 2
+    for f in (cache / "verified").glob("*.json"):
+        f.write_text("{not json")
+    seen.clear()
+    with imageio.remember_verified(cache):
+        open_image_folder(folder)
+    assert len(seen) == 2
+    assert not list((cache / "verified").glob("*.tmp"))
+
+
+def test_select_remembers_verified_frames_in_its_cache(monkeypatch, tmp_path):
+    import conmax3d
+
+    folder = tmp_path / "imgs"
+    folder.mkdir()
+    for i in range(5):
+        _png(folder / f"f{i}.png", i)
+    cache = tmp_path / "cache"
+    conmax3d.select(folder, 2, method="uniform", cache_dir=cache)
+    seen = _count_decodes(monkeypatch)
+    conmax3d.select(folder, 3, method="uniform", cache_dir=cache)
+    assert seen == []
+    conmax3d.select(folder, 3, method="uniform", cache_dir=cache, use_cache=False)
+    assert len(seen) == 5
