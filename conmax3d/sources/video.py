@@ -6,8 +6,15 @@ rotated upright, resized to the working size and written as PNG files into the c
     <cache_dir>/video/<sha256 of the video>_<digest of the sampling parameters>/frame_%06d.png
 
 with a ``done.json`` marker listing them, written last; a folder with its marker is reused
-without decoding anything. The number in a file name is the frame's index in the decoded
-stream (presentation order), so names stay meaningful for any sampling.
+without decoding anything. Until then the frames go to ``.<same name>.partial/``, with a
+journal line (name, frame number, timestamp, SHA-256) appended after each frame is written:
+an extraction that was interrupted (Ctrl-C, a killed job) resumes from the frames whose
+files still match their journalled hash, decoding the stream again but encoding and writing
+only the frames that are missing. One process at a time extracts into the partial folder
+(a lock file); another one extracting the same video meanwhile uses a private folder.
+
+The number in a file name is the frame's index in the decoded stream (presentation order),
+so names stay meaningful for any sampling.
 
 Pre-sampling (at most one of ``every`` and ``fps``; neither means every frame):
 
@@ -35,6 +42,7 @@ import os
 import shutil
 import tempfile
 from collections.abc import Iterator
+from contextlib import ExitStack, contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -56,6 +64,8 @@ VIDEO_EXTENSIONS: frozenset[str] = frozenset({".mp4", ".mov", ".avi", ".mkv", ".
 #: Bump when the extraction rules change, so that old cache folders are not reused.
 _EXTRACT_VERSION = 3
 _DONE = "done.json"
+_JOURNAL = "journal.jsonl"
+_RECORD_FIELDS = ("name", "frame_number", "timestamp", "sha256")
 
 
 def _sampling_key(
@@ -180,6 +190,64 @@ def _decode(container: Any, stream: Any) -> Iterator[Any]:
         log.warning("%s: decoding stopped after %d frames: %s", container.name, n, exc)
 
 
+def _load_journal(folder: Path) -> dict[int, dict[str, Any]]:
+    """Frames of an interrupted extraction whose files still match their journalled hash.
+
+    A line cut short by the interruption, and every frame whose file is missing or differs,
+    are left out (they are extracted again).
+    """
+    found: dict[int, dict[str, Any]] = {}
+    try:
+        lines = (folder / _JOURNAL).read_text().splitlines()
+    except OSError:
+        return found
+    for line in lines:
+        try:
+            r = json.loads(line)
+            if r.get("version") != _EXTRACT_VERSION:
+                continue
+            if file_sha256(folder / r["name"]) == r["sha256"]:
+                found[int(r["frame_number"])] = r
+        except (OSError, ValueError, KeyError, TypeError, AttributeError):
+            continue
+    return found
+
+
+@contextmanager
+def _partial_folder(base: Path, name: str) -> Iterator[tuple[Path, bool]]:
+    """``(folder, resumable)``: the shared partial folder of ``name`` under a lock, or, when
+    another process holds the lock (or locks are unavailable), a private temporary folder."""
+    try:
+        import fcntl
+    except ImportError:  # not POSIX: no resuming
+        fcntl = None  # type: ignore[assignment]
+    if fcntl is not None:
+        lock_path = base / f".{name}.lock"
+        for _ in range(3):
+            lock = open(lock_path, "a")  # held for the whole block
+            try:
+                try:
+                    fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                except OSError:
+                    break  # another process is extracting it: use a private folder
+                try:
+                    if os.stat(lock_path).st_ino != os.fstat(lock.fileno()).st_ino:
+                        continue  # its holder removed it once done: lock the new one
+                except FileNotFoundError:
+                    continue
+                partial = base / f".{name}.partial"
+                partial.mkdir(exist_ok=True)
+                try:
+                    yield partial, True
+                finally:
+                    if not partial.exists():  # published: nothing left to resume
+                        lock_path.unlink(missing_ok=True)
+                return
+            finally:
+                lock.close()  # releases the lock
+    yield Path(tempfile.mkdtemp(dir=base, prefix=f".{name}.tmp-")), False
+
+
 def _extract(
     video: Path,
     out: Path,
@@ -189,15 +257,23 @@ def _extract(
     fps: float | None,
     max_frames: int | None,
     progress: ProgressCallback,
+    resume: dict[int, dict[str, Any]] | None = None,
 ) -> dict[str, Any]:
-    """Decode ``video``, write the sampled frames into ``out``; return the ``done`` marker."""
+    """Decode ``video``, write the sampled frames into ``out``; return the ``done`` marker.
+
+    Frames in ``resume`` (by stream frame number, from :func:`_load_journal`) are already in
+    ``out``: they are decoded but not written again. Each frame written is appended to the
+    journal of ``out``.
+    """
     import av
+
+    resume = resume or {}
 
     try:
         container = av.open(str(video))
     except (av.error.FFmpegError, OSError) as exc:
         raise InputError(f"{video} cannot be opened as a video: {exc}") from None
-    with container:
+    with container, ExitStack() as stack:
         if not container.streams.video:
             raise InputError(f"{video} has no video stream")
         stream = container.streams.video[0]
@@ -226,6 +302,7 @@ def _extract(
             )
 
         progress("video", 0, total or 0)
+        journal = stack.enter_context(open(out / _JOURNAL, "a"))
         records: list[dict[str, Any]] = []
         size: tuple[int, int] | None = None
         rotation = 0
@@ -252,19 +329,34 @@ def _extract(
                 keep = wanted is None or n_cand_seen in wanted
                 n_cand_seen += 1
                 if keep:
-                    if size is None:
-                        rotation = round(getattr(frame, "rotation", 0) or 0)
-                    img, size = _upright(frame, long_side, size)
-                    name = f"frame_{index:06d}.png"
-                    img.save(out / name, compress_level=3)
-                    records.append(
-                        {
+                    done_before = resume.get(index)
+                    if done_before is not None:
+                        if size is None:
+                            rotation = int(done_before["rotation"])
+                            size = (int(done_before["size"][0]), int(done_before["size"][1]))
+                        records.append({k: done_before[k] for k in _RECORD_FIELDS})
+                    else:
+                        if size is None:
+                            rotation = round(getattr(frame, "rotation", 0) or 0)
+                        img, size = _upright(frame, long_side, size)
+                        name = f"frame_{index:06d}.png"
+                        img.save(out / name, compress_level=3)
+                        record = {
                             "name": name,
                             "frame_number": index,
                             "timestamp": t,
                             "sha256": file_sha256(out / name),
                         }
-                    )
+                        records.append(record)
+                        # After the file is complete: a journalled frame is a whole frame.
+                        entry = {
+                            **record,
+                            "version": _EXTRACT_VERSION,
+                            "size": list(size),
+                            "rotation": rotation,
+                        }
+                        journal.write(json.dumps(entry) + "\n")
+                        journal.flush()
             if total and index % 16 == 0:
                 progress("video", min(index, total), total)
             if max_frames is not None and len(records) >= max_frames:
@@ -346,22 +438,53 @@ def open_video(
 
     try:
         base.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(dir=base, prefix=f".{folder.name}.tmp-"))
+        with _partial_folder(base, folder.name) as (tmp, resumable):
+            resume = _load_journal(tmp) if resumable else {}
+            if resume:
+                log.info(
+                    "%s: resuming an interrupted extraction (%d frames already written)",
+                    video,
+                    len(resume),
+                )
+            done = _finish(
+                video,
+                folder,
+                tmp,
+                resumable,
+                lambda: _extract(
+                    video,
+                    tmp,
+                    long_side=long_side,
+                    every=every,
+                    fps=fps,
+                    max_frames=max_frames,
+                    progress=progress or no_progress,
+                    resume=resume,
+                ),
+            )
     except OSError as exc:
         raise InputError(
             f"cannot use the cache folder {root} for the video frames ({exc.strerror or exc}): "
             "give a writable folder as --cache"
         ) from None
+    return _frame_set(video, folder, done)
+
+
+def _finish(
+    video: Path,
+    folder: Path,
+    tmp: Path,
+    resumable: bool,
+    extract: Any,
+) -> dict[str, Any]:
+    """Run ``extract()`` into ``tmp``, then publish ``tmp`` as ``folder`` with its marker.
+
+    An interruption keeps a resumable ``tmp`` (that is what resuming starts from); a private
+    one, or one whose video turned out unusable, is removed.
+    """
     try:
-        done = _extract(
-            video,
-            tmp,
-            long_side=long_side,
-            every=every,
-            fps=fps,
-            max_frames=max_frames,
-            progress=progress or no_progress,
-        )
+        done: dict[str, Any] = extract()
+        (tmp / _JOURNAL).unlink(missing_ok=True)
         (tmp / _DONE).write_text(json.dumps(done, indent=1))
         if folder.exists():  # stale or incomplete (a complete one was reused above)
             if _load_done(folder) is None:
@@ -374,10 +497,14 @@ def open_video(
             if other is None:
                 raise
             done = other
-    except BaseException:
+    except InputError:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    return _frame_set(video, folder, done)
+    except BaseException:
+        if not resumable:
+            shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return done
 
 
 def looks_like_video(path: Path) -> bool:

@@ -174,3 +174,73 @@ def test_beer_video_max_frames(tree_digest, shared_data, tmp_path):
     img = fs.load(2)
     assert img.shape == (504, 284, 3) and img.std() > 10
     assert tree_digest(video) == before
+
+
+class _Interrupt(BaseException):
+    """Stands for Ctrl-C or a killed job in the middle of the extraction."""
+
+
+def _count_writes(monkeypatch, *, fail_after: int | None = None) -> list[int]:
+    """Count the frames the extraction encodes; raise _Interrupt after ``fail_after``."""
+    from conmax3d.sources import video as video_mod
+
+    real = video_mod._upright
+    calls: list[int] = []
+
+    def upright(frame, long_side, size):
+        if fail_after is not None and len(calls) >= fail_after:
+            raise _Interrupt
+        calls.append(1)
+        return real(frame, long_side, size)
+
+    monkeypatch.setattr(video_mod, "_upright", upright)
+    return calls
+
+
+def test_an_interrupted_extraction_resumes_from_the_frames_written(
+    monkeypatch, small_video, tmp_path, caplog
+):
+    reference = open_video(small_video, every=2, cache_dir=tmp_path / "fresh")
+    cache = tmp_path / "cache"
+    with monkeypatch.context() as m:
+        _count_writes(m, fail_after=12)
+        with pytest.raises(_Interrupt):
+            open_video(small_video, every=2, cache_dir=cache)
+    partial = [p for p in (cache / "video").iterdir() if p.name.endswith(".partial")]
+    assert len(partial) == 1 and len(list(partial[0].glob("frame_*.png"))) == 12
+    assert not (partial[0] / "done.json").exists()
+    # A frame damaged since it was journalled is written again; the others are reused.
+    (partial[0] / "frame_000004.png").write_bytes(b"damaged")
+    writes = _count_writes(monkeypatch)
+    with caplog.at_level(logging.INFO):
+        fs = open_video(small_video, every=2, cache_dir=cache)
+    assert len(writes) == 30 - 11
+    assert any("11 frames already written" in r.getMessage() for r in caplog.records)
+    assert fs.names == reference.names
+    assert [fs.content_hash(i) for i in range(len(fs))] == [
+        reference.content_hash(i) for i in range(len(reference))
+    ]
+    assert fs.meta["decoded_frames"] == reference.meta["decoded_frames"]
+    assert [p.name for p in (cache / "video").iterdir() if not p.name.endswith(".lock")] == [
+        fs.meta["frames_dir"].name
+    ]
+    assert not (fs.meta["frames_dir"] / "journal.jsonl").exists()
+    writes.clear()
+    open_video(small_video, every=2, cache_dir=cache)
+    assert writes == []  # complete: reused without decoding
+
+
+def test_a_journal_line_cut_short_is_ignored(monkeypatch, small_video, tmp_path):
+    cache = tmp_path / "cache"
+    with monkeypatch.context() as m:
+        _count_writes(m, fail_after=5)
+        with pytest.raises(_Interrupt):
+            open_video(small_video, max_frames=10, cache_dir=cache)
+    (partial,) = (p for p in (cache / "video").iterdir() if p.name.endswith(".partial"))
+    journal = partial / "journal.jsonl"
+    journal.write_text(journal.read_text()[:-20])  # the last line is cut mid-way
+    writes = _count_writes(monkeypatch)
+    fs = open_video(small_video, max_frames=10, cache_dir=cache)
+    assert len(fs) == 10 and len(writes) == 10 - 4
+    for i in range(len(fs)):
+        assert abs(_level(fs.load(i)) - 4 * fs.records[i].frame_number) < 4
