@@ -41,6 +41,7 @@ import math
 import os
 import shutil
 import tempfile
+import time
 from collections.abc import Iterator
 from contextlib import ExitStack, contextmanager
 from pathlib import Path
@@ -48,7 +49,7 @@ from typing import Any
 
 import numpy as np
 
-from conmax3d.cache import default_cache_dir, key_digest
+from conmax3d.cache import STALE_TMP_S, default_cache_dir, key_digest
 from conmax3d.errors import InputError, UsageError, check_float, check_int
 from conmax3d.progress import ProgressCallback, no_progress
 from conmax3d.registry import SOURCES
@@ -248,6 +249,19 @@ def _partial_folder(base: Path, name: str) -> Iterator[tuple[Path, bool]]:
     yield Path(tempfile.mkdtemp(dir=base, prefix=f".{name}.tmp-")), False
 
 
+def _remove_abandoned(base: Path, name: str, now: float | None = None) -> None:
+    """Remove private extraction folders of ``name`` that nobody has written to for
+    :data:`~conmax3d.cache.STALE_TMP_S` (their process was killed; a live one adds a frame
+    far more often)."""
+    now = time.time() if now is None else now
+    for d in base.glob(f".{name}.tmp-*"):
+        try:
+            if now - d.stat().st_mtime > STALE_TMP_S:
+                shutil.rmtree(d, ignore_errors=True)
+        except OSError:
+            continue
+
+
 def _extract(
     video: Path,
     out: Path,
@@ -438,6 +452,7 @@ def open_video(
 
     try:
         base.mkdir(parents=True, exist_ok=True)
+        _remove_abandoned(base, folder.name)
         with _partial_folder(base, folder.name) as (tmp, resumable):
             resume = _load_journal(tmp) if resumable else {}
             if resume:

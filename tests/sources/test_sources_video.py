@@ -244,3 +244,22 @@ def test_a_journal_line_cut_short_is_ignored(monkeypatch, small_video, tmp_path)
     assert len(fs) == 10 and len(writes) == 10 - 4
     for i in range(len(fs)):
         assert abs(_level(fs.load(i)) - 4 * fs.records[i].frame_number) < 4
+
+
+def test_an_abandoned_private_extraction_folder_is_removed(small_video, tmp_path):
+    import os
+
+    from conmax3d.cache import STALE_TMP_S
+    from conmax3d.sources.video import _remove_abandoned
+
+    base = tmp_path / "video"
+    old, fresh = base / ".abc_1.tmp-old", base / ".abc_1.tmp-new"
+    other = base / ".xyz_2.tmp-old"  # another video's: not this call's business
+    for d in (old, fresh, other):
+        d.mkdir(parents=True)
+        (d / "frame_000000.png").write_bytes(b"x")
+    long_ago = os.stat(old).st_mtime - STALE_TMP_S - 10
+    os.utime(old, (long_ago, long_ago))
+    os.utime(other, (long_ago, long_ago))
+    _remove_abandoned(base, "abc_1")
+    assert not old.exists() and fresh.exists() and other.exists()
