@@ -38,34 +38,35 @@ from __future__ import annotations
 import json
 import logging
 import math
-import os
-import shutil
-import tempfile
-import time
 from collections.abc import Iterator
-from contextlib import ExitStack, contextmanager
+from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from conmax3d.cache import STALE_TMP_S, default_cache_dir, key_digest
+from conmax3d.cache import default_cache_dir, key_digest
 from conmax3d.errors import InputError, UsageError, check_float, check_int
 from conmax3d.progress import ProgressCallback, no_progress
 from conmax3d.registry import SOURCES
 from conmax3d.sources.base import FrameRecord, FrameSet, file_sha256
 from conmax3d.sources.imageio import read_rgb
 from conmax3d.sources.images import check_long_side, target_size
+from conmax3d.sources.video_folder import (
+    EXTRACT_VERSION,
+    JOURNAL,
+    load_done,
+    load_journal,
+    partial_folder,
+    publish,
+    remove_abandoned,
+)
 
 log = logging.getLogger(__name__)
 
 #: File suffixes recognised as video without opening the file.
 VIDEO_EXTENSIONS: frozenset[str] = frozenset({".mp4", ".mov", ".avi", ".mkv", ".webm", ".m4v"})
 
-#: Bump when the extraction rules change, so that old cache folders are not reused.
-_EXTRACT_VERSION = 3
-_DONE = "done.json"
-_JOURNAL = "journal.jsonl"
 _RECORD_FIELDS = ("name", "frame_number", "timestamp", "sha256")
 
 
@@ -73,31 +74,12 @@ def _sampling_key(
     long_side: int | None, every: int | None, fps: float | None, max_frames: int | None
 ) -> dict[str, Any]:
     return {
-        "v": _EXTRACT_VERSION,
+        "v": EXTRACT_VERSION,
         "long_side": long_side,
         "every": every,
         "fps": fps,
         "max_frames": max_frames,
     }
-
-
-def _load_done(folder: Path) -> dict[str, Any] | None:
-    """The marker of a complete extraction folder, or None when absent, stale or damaged."""
-    try:
-        done = json.loads((folder / _DONE).read_text())
-        if done.get("version") != _EXTRACT_VERSION:
-            return None
-        # Every frame is checked against the hash recorded when it was written (a decoded,
-        # re-encoded frame): a truncated or altered file makes the folder stale.
-        for r in done["records"]:
-            if file_sha256(folder / r["name"]) != r["sha256"]:
-                log.warning(
-                    "%s: extracted frame %s is damaged; extracting again", folder, r["name"]
-                )
-                return None
-        return done
-    except (OSError, ValueError, KeyError, TypeError):
-        return None
 
 
 def _frame_set(video: Path, folder: Path, done: dict[str, Any]) -> FrameSet:
@@ -191,77 +173,6 @@ def _decode(container: Any, stream: Any) -> Iterator[Any]:
         log.warning("%s: decoding stopped after %d frames: %s", container.name, n, exc)
 
 
-def _load_journal(folder: Path) -> dict[int, dict[str, Any]]:
-    """Frames of an interrupted extraction whose files still match their journalled hash.
-
-    A line cut short by the interruption, and every frame whose file is missing or differs,
-    are left out (they are extracted again).
-    """
-    found: dict[int, dict[str, Any]] = {}
-    try:
-        lines = (folder / _JOURNAL).read_text().splitlines()
-    except OSError:
-        return found
-    for line in lines:
-        try:
-            r = json.loads(line)
-            if r.get("version") != _EXTRACT_VERSION:
-                continue
-            if file_sha256(folder / r["name"]) == r["sha256"]:
-                found[int(r["frame_number"])] = r
-        except (OSError, ValueError, KeyError, TypeError, AttributeError):
-            continue
-    return found
-
-
-@contextmanager
-def _partial_folder(base: Path, name: str) -> Iterator[tuple[Path, bool]]:
-    """``(folder, resumable)``: the shared partial folder of ``name`` under a lock, or, when
-    another process holds the lock (or locks are unavailable), a private temporary folder."""
-    try:
-        import fcntl
-    except ImportError:  # not POSIX: no resuming
-        fcntl = None  # type: ignore[assignment]
-    if fcntl is not None:
-        lock_path = base / f".{name}.lock"
-        for _ in range(3):
-            lock = open(lock_path, "a")  # held for the whole block
-            try:
-                try:
-                    fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-                except OSError:
-                    break  # another process is extracting it: use a private folder
-                try:
-                    if os.stat(lock_path).st_ino != os.fstat(lock.fileno()).st_ino:
-                        continue  # its holder removed it once done: lock the new one
-                except FileNotFoundError:
-                    continue
-                partial = base / f".{name}.partial"
-                partial.mkdir(exist_ok=True)
-                try:
-                    yield partial, True
-                finally:
-                    if not partial.exists():  # published: nothing left to resume
-                        lock_path.unlink(missing_ok=True)
-                return
-            finally:
-                lock.close()  # releases the lock
-    yield Path(tempfile.mkdtemp(dir=base, prefix=f".{name}.tmp-")), False
-
-
-def _remove_abandoned(base: Path, name: str, now: float | None = None) -> None:
-    """Remove private extraction folders of ``name`` that nobody has written to for
-    :data:`~conmax3d.cache.STALE_TMP_S` (their process was killed; a live one adds a frame
-    far more often)."""
-    now = time.time() if now is None else now
-    for d in base.glob(f".{name}.tmp-*"):
-        try:
-            if now - d.stat().st_mtime > STALE_TMP_S:
-                shutil.rmtree(d, ignore_errors=True)
-        except OSError:
-            continue
-
-
 def _extract(
     video: Path,
     out: Path,
@@ -275,7 +186,7 @@ def _extract(
 ) -> dict[str, Any]:
     """Decode ``video``, write the sampled frames into ``out``; return the ``done`` marker.
 
-    Frames in ``resume`` (by stream frame number, from :func:`_load_journal`) are already in
+    Frames in ``resume`` (by stream frame number, from :func:`load_journal`) are already in
     ``out``: they are decoded but not written again. Each frame written is appended to the
     journal of ``out``.
     """
@@ -316,7 +227,7 @@ def _extract(
             )
 
         progress("video", 0, total or 0)
-        journal = stack.enter_context(open(out / _JOURNAL, "a"))
+        journal = stack.enter_context(open(out / JOURNAL, "a"))
         records: list[dict[str, Any]] = []
         size: tuple[int, int] | None = None
         rotation = 0
@@ -365,7 +276,7 @@ def _extract(
                         # After the file is complete: a journalled frame is a whole frame.
                         entry = {
                             **record,
-                            "version": _EXTRACT_VERSION,
+                            "version": EXTRACT_VERSION,
                             "size": list(size),
                             "rotation": rotation,
                         }
@@ -397,7 +308,7 @@ def _extract(
         "stream_frames": total,
         "sampling": {"every": every, "fps": fps, "max_frames": max_frames},
     }
-    return {"version": _EXTRACT_VERSION, "size": list(size), "records": records, "meta": meta}
+    return {"version": EXTRACT_VERSION, "size": list(size), "records": records, "meta": meta}
 
 
 @SOURCES.register("video")
@@ -445,24 +356,23 @@ def open_video(
     base = root / "video"
     digest = key_digest(_sampling_key(long_side, every, fps, max_frames))[:16]
     folder = base / f"{file_sha256(video)}_{digest}"
-    done = _load_done(folder)
+    done = load_done(folder)
     if done is not None:
         log.info("%s: reusing %d extracted frames in %s", video, len(done["records"]), folder)
         return _frame_set(video, folder, done)
 
     try:
         base.mkdir(parents=True, exist_ok=True)
-        _remove_abandoned(base, folder.name)
-        with _partial_folder(base, folder.name) as (tmp, resumable):
-            resume = _load_journal(tmp) if resumable else {}
+        remove_abandoned(base, folder.name)
+        with partial_folder(base, folder.name) as (tmp, resumable):
+            resume = load_journal(tmp) if resumable else {}
             if resume:
                 log.info(
                     "%s: resuming an interrupted extraction (%d frames already written)",
                     video,
                     len(resume),
                 )
-            done = _finish(
-                video,
+            done = publish(
                 folder,
                 tmp,
                 resumable,
@@ -483,43 +393,6 @@ def open_video(
             "give a writable folder as --cache"
         ) from None
     return _frame_set(video, folder, done)
-
-
-def _finish(
-    video: Path,
-    folder: Path,
-    tmp: Path,
-    resumable: bool,
-    extract: Any,
-) -> dict[str, Any]:
-    """Run ``extract()`` into ``tmp``, then publish ``tmp`` as ``folder`` with its marker.
-
-    An interruption keeps a resumable ``tmp`` (that is what resuming starts from); a private
-    one, or one whose video turned out unusable, is removed.
-    """
-    try:
-        done: dict[str, Any] = extract()
-        (tmp / _JOURNAL).unlink(missing_ok=True)
-        (tmp / _DONE).write_text(json.dumps(done, indent=1))
-        if folder.exists():  # stale or incomplete (a complete one was reused above)
-            if _load_done(folder) is None:
-                shutil.rmtree(folder, ignore_errors=True)
-        try:
-            os.rename(tmp, folder)
-        except OSError:  # another process finished the same extraction first
-            shutil.rmtree(tmp, ignore_errors=True)
-            other = _load_done(folder)
-            if other is None:
-                raise
-            done = other
-    except InputError:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    except BaseException:
-        if not resumable:
-            shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return done
 
 
 def looks_like_video(path: Path) -> bool:

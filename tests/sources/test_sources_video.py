@@ -250,7 +250,7 @@ def test_an_abandoned_private_extraction_folder_is_removed(small_video, tmp_path
     import os
 
     from conmax3d.cache import STALE_TMP_S
-    from conmax3d.sources.video import _remove_abandoned
+    from conmax3d.sources.video_folder import remove_abandoned
 
     base = tmp_path / "video"
     old, fresh = base / ".abc_1.tmp-old", base / ".abc_1.tmp-new"
@@ -261,5 +261,5 @@ def test_an_abandoned_private_extraction_folder_is_removed(small_video, tmp_path
     long_ago = os.stat(old).st_mtime - STALE_TMP_S - 10
     os.utime(old, (long_ago, long_ago))
     os.utime(other, (long_ago, long_ago))
-    _remove_abandoned(base, "abc_1")
+    remove_abandoned(base, "abc_1")
     assert not old.exists() and fresh.exists() and other.exists()
