@@ -6,8 +6,15 @@ rotated upright, resized to the working size and written as PNG files into the c
     <cache_dir>/video/<sha256 of the video>_<digest of the sampling parameters>/frame_%06d.png
 
 with a ``done.json`` marker listing them, written last; a folder with its marker is reused
-without decoding anything. The number in a file name is the frame's index in the decoded
-stream (presentation order), so names stay meaningful for any sampling.
+without decoding anything. Until then the frames go to ``.<same name>.partial/``, with a
+journal line (name, frame number, timestamp, SHA-256) appended after each frame is written:
+an extraction that was interrupted (Ctrl-C, a killed job) resumes from the frames whose
+files still match their journalled hash, decoding the stream again but encoding and writing
+only the frames that are missing. One process at a time extracts into the partial folder
+(a lock file); another one extracting the same video meanwhile uses a private folder.
+
+The number in a file name is the frame's index in the decoded stream (presentation order),
+so names stay meaningful for any sampling.
 
 Pre-sampling (at most one of ``every`` and ``fps``; neither means every frame):
 
@@ -31,10 +38,8 @@ from __future__ import annotations
 import json
 import logging
 import math
-import os
-import shutil
-import tempfile
 from collections.abc import Iterator
+from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
@@ -47,46 +52,34 @@ from conmax3d.registry import SOURCES
 from conmax3d.sources.base import FrameRecord, FrameSet, file_sha256
 from conmax3d.sources.imageio import read_rgb
 from conmax3d.sources.images import check_long_side, target_size
+from conmax3d.sources.video_folder import (
+    EXTRACT_VERSION,
+    JOURNAL,
+    load_done,
+    load_journal,
+    partial_folder,
+    publish,
+    remove_abandoned,
+)
 
 log = logging.getLogger(__name__)
 
 #: File suffixes recognised as video without opening the file.
 VIDEO_EXTENSIONS: frozenset[str] = frozenset({".mp4", ".mov", ".avi", ".mkv", ".webm", ".m4v"})
 
-#: Bump when the extraction rules change, so that old cache folders are not reused.
-_EXTRACT_VERSION = 3
-_DONE = "done.json"
+_RECORD_FIELDS = ("name", "frame_number", "timestamp", "sha256")
 
 
 def _sampling_key(
     long_side: int | None, every: int | None, fps: float | None, max_frames: int | None
 ) -> dict[str, Any]:
     return {
-        "v": _EXTRACT_VERSION,
+        "v": EXTRACT_VERSION,
         "long_side": long_side,
         "every": every,
         "fps": fps,
         "max_frames": max_frames,
     }
-
-
-def _load_done(folder: Path) -> dict[str, Any] | None:
-    """The marker of a complete extraction folder, or None when absent, stale or damaged."""
-    try:
-        done = json.loads((folder / _DONE).read_text())
-        if done.get("version") != _EXTRACT_VERSION:
-            return None
-        # Every frame is checked against the hash recorded when it was written (a decoded,
-        # re-encoded frame): a truncated or altered file makes the folder stale.
-        for r in done["records"]:
-            if file_sha256(folder / r["name"]) != r["sha256"]:
-                log.warning(
-                    "%s: extracted frame %s is damaged; extracting again", folder, r["name"]
-                )
-                return None
-        return done
-    except (OSError, ValueError, KeyError, TypeError):
-        return None
 
 
 def _frame_set(video: Path, folder: Path, done: dict[str, Any]) -> FrameSet:
@@ -189,15 +182,23 @@ def _extract(
     fps: float | None,
     max_frames: int | None,
     progress: ProgressCallback,
+    resume: dict[int, dict[str, Any]] | None = None,
 ) -> dict[str, Any]:
-    """Decode ``video``, write the sampled frames into ``out``; return the ``done`` marker."""
+    """Decode ``video``, write the sampled frames into ``out``; return the ``done`` marker.
+
+    Frames in ``resume`` (by stream frame number, from :func:`load_journal`) are already in
+    ``out``: they are decoded but not written again. Each frame written is appended to the
+    journal of ``out``.
+    """
     import av
+
+    resume = resume or {}
 
     try:
         container = av.open(str(video))
     except (av.error.FFmpegError, OSError) as exc:
         raise InputError(f"{video} cannot be opened as a video: {exc}") from None
-    with container:
+    with container, ExitStack() as stack:
         if not container.streams.video:
             raise InputError(f"{video} has no video stream")
         stream = container.streams.video[0]
@@ -226,6 +227,7 @@ def _extract(
             )
 
         progress("video", 0, total or 0)
+        journal = stack.enter_context(open(out / JOURNAL, "a"))
         records: list[dict[str, Any]] = []
         size: tuple[int, int] | None = None
         rotation = 0
@@ -252,19 +254,34 @@ def _extract(
                 keep = wanted is None or n_cand_seen in wanted
                 n_cand_seen += 1
                 if keep:
-                    if size is None:
-                        rotation = round(getattr(frame, "rotation", 0) or 0)
-                    img, size = _upright(frame, long_side, size)
-                    name = f"frame_{index:06d}.png"
-                    img.save(out / name, compress_level=3)
-                    records.append(
-                        {
+                    done_before = resume.get(index)
+                    if done_before is not None:
+                        if size is None:
+                            rotation = int(done_before["rotation"])
+                            size = (int(done_before["size"][0]), int(done_before["size"][1]))
+                        records.append({k: done_before[k] for k in _RECORD_FIELDS})
+                    else:
+                        if size is None:
+                            rotation = round(getattr(frame, "rotation", 0) or 0)
+                        img, size = _upright(frame, long_side, size)
+                        name = f"frame_{index:06d}.png"
+                        img.save(out / name, compress_level=3)
+                        record = {
                             "name": name,
                             "frame_number": index,
                             "timestamp": t,
                             "sha256": file_sha256(out / name),
                         }
-                    )
+                        records.append(record)
+                        # After the file is complete: a journalled frame is a whole frame.
+                        entry = {
+                            **record,
+                            "version": EXTRACT_VERSION,
+                            "size": list(size),
+                            "rotation": rotation,
+                        }
+                        journal.write(json.dumps(entry) + "\n")
+                        journal.flush()
             if total and index % 16 == 0:
                 progress("video", min(index, total), total)
             if max_frames is not None and len(records) >= max_frames:
@@ -291,7 +308,7 @@ def _extract(
         "stream_frames": total,
         "sampling": {"every": every, "fps": fps, "max_frames": max_frames},
     }
-    return {"version": _EXTRACT_VERSION, "size": list(size), "records": records, "meta": meta}
+    return {"version": EXTRACT_VERSION, "size": list(size), "records": records, "meta": meta}
 
 
 @SOURCES.register("video")
@@ -339,44 +356,42 @@ def open_video(
     base = root / "video"
     digest = key_digest(_sampling_key(long_side, every, fps, max_frames))[:16]
     folder = base / f"{file_sha256(video)}_{digest}"
-    done = _load_done(folder)
+    done = load_done(folder)
     if done is not None:
         log.info("%s: reusing %d extracted frames in %s", video, len(done["records"]), folder)
         return _frame_set(video, folder, done)
 
     try:
         base.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(dir=base, prefix=f".{folder.name}.tmp-"))
+        remove_abandoned(base, folder.name)
+        with partial_folder(base, folder.name) as (tmp, resumable):
+            resume = load_journal(tmp) if resumable else {}
+            if resume:
+                log.info(
+                    "%s: resuming an interrupted extraction (%d frames already written)",
+                    video,
+                    len(resume),
+                )
+            done = publish(
+                folder,
+                tmp,
+                resumable,
+                lambda: _extract(
+                    video,
+                    tmp,
+                    long_side=long_side,
+                    every=every,
+                    fps=fps,
+                    max_frames=max_frames,
+                    progress=progress or no_progress,
+                    resume=resume,
+                ),
+            )
     except OSError as exc:
         raise InputError(
             f"cannot use the cache folder {root} for the video frames ({exc.strerror or exc}): "
             "give a writable folder as --cache"
         ) from None
-    try:
-        done = _extract(
-            video,
-            tmp,
-            long_side=long_side,
-            every=every,
-            fps=fps,
-            max_frames=max_frames,
-            progress=progress or no_progress,
-        )
-        (tmp / _DONE).write_text(json.dumps(done, indent=1))
-        if folder.exists():  # stale or incomplete (a complete one was reused above)
-            if _load_done(folder) is None:
-                shutil.rmtree(folder, ignore_errors=True)
-        try:
-            os.rename(tmp, folder)
-        except OSError:  # another process finished the same extraction first
-            shutil.rmtree(tmp, ignore_errors=True)
-            other = _load_done(folder)
-            if other is None:
-                raise
-            done = other
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return _frame_set(video, folder, done)
 
 
