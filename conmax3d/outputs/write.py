@@ -75,6 +75,8 @@ def selection_document(sel: Selection) -> dict[str, Any]:
                 "new_concepts": list(p.new_concepts),
                 "filled": p.filled,
                 "score": p.score,
+                "term": p.term,
+                "term_gains": dict(p.term_gains),
             }
         )
     method = sel.result.method

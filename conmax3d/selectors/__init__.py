@@ -16,6 +16,7 @@ __all__ = [
 
 # The baselines (each module registers its selector; heavy imports stay inside functions).
 from conmax3d.selectors import (  # noqa: F401
+    conmax3d_view,
     fvs,
     motion,
     pcm,

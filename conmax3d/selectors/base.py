@@ -70,6 +70,9 @@ class Pick:
         filled: True when the objective had nothing left to gain and the frame was chosen
             by the documented fill rule instead.
         score: Selector-specific score (sharpness, distance...), or None.
+        term: Name of the objective term that gave this pick its largest gain (a
+            selector with several named terms), or None.
+        term_gains: The pick's weighted gain in each named term.
     """
 
     index: int
@@ -78,6 +81,8 @@ class Pick:
     new_concepts: list[int] = field(default_factory=list)
     filled: bool = False
     score: float | None = None
+    term: str | None = None
+    term_gains: dict[str, float] = field(default_factory=dict)
 
 
 @dataclass

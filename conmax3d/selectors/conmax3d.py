@@ -29,6 +29,36 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 OUTLIER_RULES = ("discard", "singleton")
+
+
+@dataclass
+class Term:
+    """One named coverage term of the objective, its element weights already scaled."""
+
+    name: str
+    items: list[np.ndarray]
+    n_elements: int
+    weights: np.ndarray
+
+
+@dataclass
+class ExtraTerms:
+    """Terms a variant adds to the concept objective, and the picks they allow.
+
+    Attributes:
+        terms: The added terms (items indexed by frame, as the concept items).
+        groups: ``(N,)`` group of each frame, at most one pick per group (near-duplicates),
+            or None.
+        stats: Numbers for ``selection.json``'s stats.
+        timings: Seconds per stage.
+    """
+
+    terms: list[Term]
+    groups: np.ndarray | None = None
+    stats: dict[str, Any] = field(default_factory=dict)
+    timings: dict[str, float] = field(default_factory=dict)
+
+
 STRATA = ("none", "order")
 FIRST_RULES = ("coverage", "ends")
 
@@ -103,6 +133,14 @@ class ConMax3D:
         p.pop("name")
         return p
 
+    def concept_min_cluster_size(self, n_frames: int) -> int | None:
+        """HDBSCAN's ``min_cluster_size`` for ``n_frames`` (None: the paper's ``N // 4``)."""
+        return self.min_cluster_size
+
+    def extra_terms(self, frames: FrameSet, k: int, ctx: SelectContext) -> ExtraTerms | None:
+        """Objective terms beyond the concept ones (none here; variants add them)."""
+        return None
+
     def select(self, frames: FrameSet, k: int, ctx: SelectContext) -> SelectionResult:
         from conmax3d.features.segments import compute_segments
 
@@ -125,7 +163,7 @@ class ConMax3D:
             ctx.cache,
             table.embeddings,
             n_frames=len(frames),
-            min_cluster_size=self.min_cluster_size,
+            min_cluster_size=self.concept_min_cluster_size(len(frames)),
             min_samples=self.min_samples,
             reduce=self.reduce,
             dims=self.dims,
@@ -137,6 +175,9 @@ class ConMax3D:
         if self.outliers == "singleton":
             labels = singleton_outliers(labels)
         t0 = time.perf_counter()
+        extra = self.extra_terms(frames, k, ctx)
+        if extra is not None:
+            timings.update(extra.timings)
         result, order = select_by_coverage(
             table,
             labels,
@@ -147,6 +188,7 @@ class ConMax3D:
             sharpness=self.sharpness,
             strata=k if self.strata == "order" else 0,
             first=self.first,
+            extra=extra,
         )
         timings["select"] = time.perf_counter() - t0
         result.method = self.name
@@ -160,6 +202,8 @@ class ConMax3D:
             min_cluster_size=concepts.min_cluster_size,
             concept_fallback=concepts.fallback,
         )
+        if extra is not None:
+            result.stats.update(extra.stats)
         if concepts.fallback:
             result.warnings.append(f"HDBSCAN found no concept; fallback: {concepts.fallback}")
         result.artifacts = segment_artifacts(table, labels, concepts.reduced, frames)
@@ -196,6 +240,7 @@ def select_by_coverage(
     sharpness: float = 0.0,
     strata: int = 0,
     first: str = "coverage",
+    extra: ExtraTerms | None = None,
 ) -> tuple[SelectionResult, list[int]]:
     """Greedy concept-pixel coverage over ``pool``, then the fill rule if needed.
 
@@ -215,13 +260,17 @@ def select_by_coverage(
         strata: When > 0, at most one pick in each of ``strata`` consecutive windows of
             the pool (partition-matroid greedy); 0: unconstrained.
         first: ``"coverage"`` or ``"ends"`` (see :class:`ConMax3D`).
+        extra: Further weighted terms and near-duplicate groups (a variant's); each
+            pick then records its gain in every term (``Pick.term_gains``) and the term
+            of the largest (``Pick.term``).
 
     Returns:
         The result and the full greedy order (until nothing is left to gain).
     """
     items, n_el = concept_elements(table.frame, labels, table.bitmaps, frames_n)
     pool_total = float(np.unique(np.concatenate([items[i] for i in pool])).size) if pool else 0.0
-    weighted = spread > 0 or sharpness > 0
+    added = extra.terms if extra is not None else []
+    weighted = spread > 0 or sharpness > 0 or bool(added)
     groups = None
     if strata > 0 and pool:
         from conmax3d.selectors.windows import even_windows
@@ -229,17 +278,20 @@ def select_by_coverage(
         groups = -1 - np.arange(frames_n)  # frames outside the pool: a group each
         for g, window in enumerate(even_windows(pool, strata)):
             groups[window] = g
+    elif extra is not None and extra.groups is not None:
+        groups = extra.groups
+    terms: list[Term] = []
     objective, n_obj, weights = items, n_el, None
     if weighted and pool:
-        objective, n_obj, weights = _combined_objective(
-            table, items, n_el, pool_total, spread=spread, sharpness=sharpness
-        )
+        terms = _terms(table, items, n_el, pool_total, spread=spread, sharpness=sharpness)
+        objective, n_obj, weights = _combine([*terms, *added])
+        terms = [*terms, *added]
     # With a budget of 1, only the first end is forced; the greedy order goes on from it.
     seeds = list(dict.fromkeys([pool[0], pool[-1]]))[:k] if first == "ends" and pool else []
     steps = greedy_after(
         objective, n_obj, len(pool), seeds, weights=weights, candidates=pool, groups=groups
     )
-    if groups is not None and len(steps) >= min(strata, len(pool)):
+    if groups is not None and len(steps) >= min(strata, len(pool)) and strata > 0:
         # Past the k constrained picks, the curve goes on with the unconstrained greedy
         # on what is left, so the report's coverage-versus-budget curve covers every k.
         taken = [st.item for st in steps]
@@ -256,20 +308,29 @@ def select_by_coverage(
     curve = [t / pool_total for t in totals] if pool_total > 0 else []
     n_pix = int(np.prod(table.bitmaps.shape[1:]))
     news = new_concepts(items, n_pix, order[:k])
+    per_term = term_gains(terms, order[:k]) if added else [{} for _ in order[:k]]
     picks = [
-        Pick(index=i, gain=g, coverage=c, new_concepts=nc, score=st.gain if weighted else None)
-        for i, g, c, nc, st in zip(order[:k], gains, curve, news, steps, strict=False)
+        Pick(
+            index=i,
+            gain=g,
+            coverage=c,
+            new_concepts=nc,
+            score=st.gain if weighted else None,
+            term=max(tg, key=tg.__getitem__) if tg and max(tg.values()) > 0 else None,
+            term_gains=tg,
+        )
+        for i, g, c, nc, st, tg in zip(order[:k], gains, curve, news, steps, per_term, strict=False)
     ]
     warnings = []
     if len(picks) < min(k, len(pool)):
-        extra = farthest_fill(
+        extra_picks = farthest_fill(
             frame_features(table, frames_n), order[:k], pool, min(k, len(pool)) - len(picks)
         )
         cov = picks[-1].coverage if picks else 0.0
-        picks += [Pick(index=i, gain=0.0, coverage=cov, filled=True) for i in extra]
+        picks += [Pick(index=i, gain=0.0, coverage=cov, filled=True) for i in extra_picks]
         msg = (
             f"concept coverage was exhausted after {len(order)} frames; "
-            f"{len(extra)} more chosen by farthest-point sampling of frame embeddings"
+            f"{len(extra_picks)} more chosen by farthest-point sampling of frame embeddings"
         )
         log.info(msg)
         warnings.append(msg)
@@ -284,7 +345,21 @@ def select_by_coverage(
     return result, order
 
 
-def _combined_objective(
+def term_gains(terms: list[Term], order: list[int]) -> list[dict[str, float]]:
+    """Each pick's weighted gain in every term, in pick order (what each term gave it)."""
+    covered = [np.zeros(t.n_elements, dtype=bool) for t in terms]
+    out = []
+    for i in order:
+        row = {}
+        for t, cov in zip(terms, covered, strict=True):
+            a = t.items[i]
+            row[t.name] = float(t.weights[a[~cov[a]]].sum())
+            cov[a] = True
+        out.append(row)
+    return out
+
+
+def _terms(
     table: SegmentTable,
     items: list[np.ndarray],
     n_el: int,
@@ -292,16 +367,11 @@ def _combined_objective(
     *,
     spread: float,
     sharpness: float,
-) -> tuple[list[np.ndarray], int, np.ndarray]:
-    """Concept coverage plus the weighted extra terms, as one weighted coverage instance.
-
-    Each term is normalised so that the whole frame set scores 1 (times its weight); the
-    sum of coverage functions is a coverage function, so the greedy guarantee holds.
-    """
+) -> list[Term]:
+    """Concept coverage and the weighted concept levers, each normalised to 1 (times its
+    weight) for the whole frame set."""
     n_pix = int(np.prod(table.bitmaps.shape[1:]))
-    parts = [items]
-    sizes = [n_el]
-    weights = [np.full(n_el, 1.0 / max(pool_total, 1.0))]
+    terms = [Term("concepts", items, n_el, np.full(n_el, 1.0 / max(pool_total, 1.0)))]
     if sharpness > 0:
         from conmax3d.coverage.quality import (
             SHARPNESS_QUANTILES,
@@ -313,22 +383,29 @@ def _combined_objective(
         n_lv = len(SHARPNESS_QUANTILES)
         levels = sharpness_levels(local_sharpness(table.thumbs))
         q_items, n_q = quality_elements(items, n_el, n_pix, levels, n_lv)
-        parts.append(q_items)
-        sizes.append(n_q)
-        weights.append(np.full(n_q, sharpness / max(pool_total * n_lv, 1.0)))
+        w = np.full(n_q, sharpness / max(pool_total * n_lv, 1.0))
+        terms.append(Term("concept-sharpness", q_items, n_q, w))
     if spread > 0:
         from conmax3d.coverage.spread import appearance_descriptors, representation_elements
 
         rep, n_rep = representation_elements(appearance_descriptors(table.thumbs))
-        parts.append(rep)
-        sizes.append(n_rep)
-        weights.append(np.full(n_rep, spread / n_rep))
+        terms.append(Term("appearance-spread", rep, n_rep, np.full(n_rep, spread / n_rep)))
+    return terms
+
+
+def _combine(terms: list[Term]) -> tuple[list[np.ndarray], int, np.ndarray]:
+    """The terms as one weighted coverage instance (disjoint element ranges).
+
+    The sum of coverage functions is a coverage function, so the greedy guarantee holds.
+    """
+    sizes = [t.n_elements for t in terms]
     offsets = np.cumsum([0, *sizes[:-1]])
+    n = len(terms[0].items)
     combined = [
-        np.concatenate([p[i] + off for p, off in zip(parts, offsets, strict=True)])
-        for i in range(len(items))
+        np.concatenate([t.items[i] + off for t, off in zip(terms, offsets, strict=True)])
+        for i in range(n)
     ]
-    return combined, int(sum(sizes)), np.concatenate(weights)
+    return combined, int(sum(sizes)), np.concatenate([t.weights for t in terms])
 
 
 def segment_artifacts(

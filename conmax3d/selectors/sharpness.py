@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from conmax3d.features.frame_quality import laplacian_variance
 from conmax3d.progress import track
 from conmax3d.registry import SELECTORS
 from conmax3d.selectors.base import Choice, Pick, SelectContext, SelectionResult, run_selector
@@ -23,21 +24,6 @@ from conmax3d.selectors.windows import even_windows
 
 if TYPE_CHECKING:
     from conmax3d.sources.base import FrameSet
-
-_LUMA = np.array([0.299, 0.587, 0.114])
-
-
-def laplacian_variance(image: np.ndarray) -> float:
-    """Variance of the Laplacian of an image's luma (intensities in ``[0, 255]``).
-
-    Args:
-        image: ``(H, W, 3)`` RGB or ``(H, W)`` grayscale.
-    """
-    from scipy import ndimage
-
-    img = np.asarray(image, dtype=np.float64)
-    gray = img @ _LUMA if img.ndim == 3 else img
-    return float(ndimage.laplace(gray, mode="reflect").var())
 
 
 @SELECTORS.register("sharpness")

@@ -1,0 +1,135 @@
+"""Viewpoint spread without poses: every frame should have a pick near it in viewpoint.
+
+PSNR of a view falls with the distance to the nearest training cameras (docs/benchmarks.md,
+the proximity fit), so the term to maximise is a facility-location (k-median-like) score
+over a pose-free viewpoint distance ``d(j, s)``:
+
+    view(S) = sum over frames j of w_j * (1 / (L Q)) * sum over radii r_l, levels q of
+              [ some s in S has d(j, s) <= r_l and quality level(s) >= q ]
+
+A weighted coverage function over elements ``(j, l, q)`` (monotone submodular), so it runs
+through the one greedy engine beside the concept term. The radii are fractions of
+``D / k`` (``D``: the extent of the distances, ``k``: the budget), so the term asks for
+``k`` evenly spread picks whatever the scene's scale. The quality levels make a frame of
+higher quality (:mod:`conmax3d.features.frame_quality`) cover strictly more: of two frames
+at almost the same viewpoint the sharp, well-exposed one gains more.
+
+The distance (:func:`viewpoint_distances`):
+
+* a capture in order (video, consecutive photos): ``|m_i - m_j|`` for the cumulative image
+  motion ``m`` (:func:`conmax3d.features.motion.cumulative_motion`), which grows with the
+  camera's motion and stays flat across a pause;
+* an unordered folder: appearance distance ``sqrt(2 - 2 ncc)`` between zero-mean grey
+  thumbnails (:func:`conmax3d.coverage.spread.appearance_descriptors`; ``ncc`` their
+  normalised cross-correlation), which also grows as the camera moves away.
+
+The frame weights ``w_j`` (:func:`frame_weights`) are each frame's share of the capture's
+motion (half the motion to its two neighbours) in order, and ``1 / size`` of its
+near-duplicate group without order, so that a pause of many frames weighs no more than one
+frame: a pause does not attract picks. :func:`duplicate_groups` gives the groups the
+greedy may take at most one frame from.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from conmax3d.errors import check_int
+
+#: Radii of the term, as fractions of (distance extent / k).
+RADII = (0.125, 0.25, 0.5, 1.0)
+#: Quality thresholds: a frame of quality ``q`` reaches level ``1 + #(q >= t)``.
+QUALITY_THRESHOLDS = (0.5, 0.8)
+
+
+def motion_distances(cumulative: np.ndarray) -> np.ndarray:
+    """``(N, N)`` distances ``|m_i - m_j|`` along the cumulative motion coordinate."""
+    m = np.asarray(cumulative, dtype=np.float64)
+    return np.abs(m[:, None] - m[None, :])
+
+
+def appearance_distances(descriptors: np.ndarray) -> np.ndarray:
+    """``(N, N)`` distances ``sqrt(2 - 2 ncc)`` between unit, zero-mean descriptors."""
+    d = np.asarray(descriptors, dtype=np.float64)
+    return np.sqrt(np.clip(2.0 - 2.0 * (d @ d.T), 0.0, None))
+
+
+def duplicate_groups(dist: np.ndarray, eps: float, ordered: bool) -> np.ndarray:
+    """``(N,)`` group id of each frame: frames chained by distances ``<= eps``.
+
+    In order, a group is a run of consecutive frames each within ``eps`` of the previous
+    one; without order, connected components of the ``<= eps`` graph.
+    """
+    n = dist.shape[0]
+    g = np.arange(n)
+    if ordered:
+        for i in range(1, n):
+            if dist[i, i - 1] <= eps:
+                g[i] = g[i - 1]
+        return g
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    _, labels = connected_components(csr_matrix(dist <= eps), directed=False)
+    return labels.astype(np.int64)
+
+
+def frame_weights(dist: np.ndarray, groups: np.ndarray, ordered: bool) -> np.ndarray:
+    """``(N,)`` non-negative weights summing to 1 (see the module docstring)."""
+    n = dist.shape[0]
+    if ordered and n > 1:
+        steps = np.diag(dist, 1)
+        w = 0.5 * (np.concatenate([[0.0], steps]) + np.concatenate([steps, [0.0]]))
+        if w.sum() > 0:
+            return w / w.sum()
+    sizes = np.bincount(groups, minlength=int(groups.max()) + 1 if n else 0)
+    w = 1.0 / sizes[groups].astype(np.float64)
+    return w / w.sum() if n else w
+
+
+def quality_levels(quality: np.ndarray, thresholds: tuple[float, ...] = QUALITY_THRESHOLDS):
+    """``(N,)`` level ``0..len(thresholds)`` of each frame's quality in ``[0, 1]``."""
+    q = np.asarray(quality, dtype=np.float64)
+    return (q[:, None] >= np.asarray(thresholds)[None, :]).sum(axis=1).astype(np.int64)
+
+
+def viewpoint_elements(
+    dist: np.ndarray,
+    k: int,
+    weights: np.ndarray,
+    levels: np.ndarray,
+    *,
+    radii: tuple[float, ...] = RADII,
+    n_quality: int = len(QUALITY_THRESHOLDS) + 1,
+) -> tuple[list[np.ndarray], int, np.ndarray]:
+    """Coverage items of the viewpoint term.
+
+    Args:
+        dist: ``(N, N)`` viewpoint distances.
+        k: The budget (the radii scale with ``extent / k``).
+        weights: ``(N,)`` frame weights (sum 1).
+        levels: ``(N,)`` quality level of each frame, ``0..n_quality - 1``.
+        radii: Radii as fractions of ``extent / k``.
+        n_quality: Number of quality levels.
+
+    Returns:
+        ``(items, n_elements, element_weights)``: frame ``s`` covers ``(j * L + l) * Q + q``
+        for every frame ``j`` with ``dist[j, s] <= r_l`` and every ``q <= levels[s]``; the
+        weights sum to 1 over all elements.
+    """
+    n = check_int("frames", dist.shape[0], low=1)
+    k = check_int("k", k, low=1)
+    n_l, n_q = len(radii), n_quality
+    extent = float(dist.max())
+    r = np.asarray(radii, dtype=np.float64) * (extent / k)
+    if extent <= 0:  # no motion at all: only a frame covers itself
+        r = np.zeros_like(r)
+    items = []
+    for s in range(n):
+        hit = dist[:, s][:, None] <= r[None, :]  # (N, L)
+        j, lvl = np.nonzero(hit)
+        base = (j.astype(np.int64) * n_l + lvl) * n_q
+        q = np.arange(int(levels[s]) + 1, dtype=np.int64)
+        items.append(np.sort((base[:, None] + q[None, :]).reshape(-1)))
+    w = np.repeat(np.asarray(weights, dtype=np.float64), n_l * n_q) / (n_l * n_q)
+    return items, n * n_l * n_q, w

@@ -1,0 +1,181 @@
+"""``conmax3d-view``: concept coverage plus pose-free viewpoint spread and frame quality.
+
+The objective is the weighted sum, through the one greedy engine, of
+
+* ``concepts``: the ConMax3D concept-pixel coverage (normalised to 1 for the pool);
+* ``viewpoint``: a facility-location term over a viewpoint distance estimated from the
+  images, refined by frame quality (:mod:`conmax3d.coverage.viewpoint`; weight ``view``):
+  every pool frame wants a sharp, well-exposed pick near it in viewpoint;
+
+with near-duplicates (a pause: consecutive frames with almost no motion between them)
+grouped so that the greedy takes at most one frame of each group, and weighted by their
+share of the motion so that a pause adds no weight. Concepts are clustered with
+``min_cluster_size = min(N // 4, concept_cap)`` (:func:`capped_min_cluster_size`), so that a
+long capture still yields concepts of about the size a short one does. Each pick records
+which term gave it the most (``term`` in selection.json). docs/benchmarks.md ("Dense
+captures", the pose-proximity pre-screen) has the measurements behind the defaults.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from conmax3d.coverage.spread import appearance_descriptors
+from conmax3d.coverage.viewpoint import (
+    appearance_distances,
+    duplicate_groups,
+    frame_weights,
+    motion_distances,
+    quality_levels,
+    viewpoint_elements,
+)
+from conmax3d.errors import check_choice, check_float, check_int
+from conmax3d.features.frame_quality import measure_frames, relative_quality
+from conmax3d.features.motion import step_motion
+from conmax3d.registry import SELECTORS
+from conmax3d.selectors.base import SelectContext
+from conmax3d.selectors.conmax3d import ConMax3D, ExtraTerms, Term
+
+if TYPE_CHECKING:
+    from conmax3d.sources.base import FrameSet
+
+ORDERS = ("auto", "capture", "none")
+
+#: Frames whose viewpoint neighbours set the reference for relative quality.
+QUALITY_NEIGHBOURS = 9
+
+
+def capped_min_cluster_size(n_frames: int, cap: int) -> int:
+    """``max(2, min(n_frames // 4, cap))``: the paper's rule up to ``cap`` frames."""
+    return max(2, min(n_frames // 4, cap))
+
+
+def is_ordered(descriptors: np.ndarray) -> bool:
+    """Whether the frames' order follows the camera path: consecutive frames are closer in
+    appearance than half the median distance between any two frames."""
+    n = len(descriptors)
+    if n < 3:
+        return True
+    dist = appearance_distances(descriptors)
+    consecutive = float(np.median(np.diag(dist, 1)))
+    return consecutive < 0.5 * float(np.median(dist[np.triu_indices(n, 1)]))
+
+
+@SELECTORS.register("conmax3d-view")
+@dataclass
+class ConMax3DView(ConMax3D):
+    """ConMax3D with viewpoint spread, frame quality and near-duplicate suppression.
+
+    Attributes:
+        view: Weight of the ``viewpoint`` term against the concept term (both 1 for the
+            whole pool).
+        order: ``"capture"``: the input order is the capture path and the viewpoint
+            distance is the cumulative image motion; ``"none"``: an unordered set, the
+            distance is the appearance distance of grey thumbnails; ``"auto"``: capture
+            order when consecutive frames look alike (:func:`is_ordered`).
+        quality: Whether frame quality (blur, exposure) refines the viewpoint term.
+        duplicate: Frames closer than this fraction of the median step between
+            neighbours are near-duplicates (0: none).
+        concept_cap: Largest HDBSCAN ``min_cluster_size`` (ignored when
+            ``min_cluster_size`` is set).
+        thumb_side: Long side of the grey thumbnails the motion is estimated on.
+    """
+
+    view: float = 1.0
+    order: str = "auto"
+    quality: bool = True
+    duplicate: float = 0.25
+    concept_cap: int = 16
+    thumb_side: int = 128
+    name: str = field(default="conmax3d-view", init=False)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_float("view", self.view, low=0.0)
+        check_choice("order", self.order, ORDERS)
+        check_float("duplicate", self.duplicate, low=0.0)
+        check_int("concept_cap", self.concept_cap, low=2)
+        check_int("thumb_side", self.thumb_side, low=16)
+
+    def concept_min_cluster_size(self, n_frames: int) -> int | None:
+        if self.min_cluster_size is not None:
+            return self.min_cluster_size
+        return capped_min_cluster_size(n_frames, self.concept_cap)
+
+    def extra_terms(self, frames: FrameSet, k: int, ctx: SelectContext) -> ExtraTerms | None:
+        t0 = time.perf_counter()
+        n = len(frames)
+        pool = ctx.pool_indices(n)
+        m = measure_frames(frames, pool, thumb_side=self.thumb_side, progress=ctx.progress)
+        t1 = time.perf_counter()
+        geo = viewpoint_geometry(m.thumbs, order=self.order, duplicate=self.duplicate)
+        quality = None
+        levels = np.zeros(len(pool), np.int64)
+        if self.quality and len(pool):
+            nearest = np.argsort(geo.dist, axis=1, kind="stable")[:, :QUALITY_NEIGHBOURS]
+            quality = relative_quality(m, list(nearest))
+            levels = quality_levels(quality)
+        view_items, n_view, w_view = viewpoint_elements(geo.dist, k, geo.weights, levels)
+        local_groups = geo.groups
+        ordered = geo.ordered
+        items = [np.zeros(0, np.int64) for _ in range(n)]
+        for j, i in enumerate(pool):
+            items[i] = view_items[j]
+        groups = -1 - np.arange(n)  # frames outside the pool: a group each
+        groups[pool] = local_groups
+        stats: dict[str, Any] = {
+            "viewpoint_distance": "cumulative image motion" if ordered else "appearance",
+            "n_duplicate_groups": len(np.unique(local_groups)),
+        }
+        if quality is not None:
+            stats["quality_median"] = float(np.median(quality)) if len(quality) else 1.0
+            stats["quality_below_half"] = int(np.sum(quality < 0.5))
+        return ExtraTerms(
+            terms=[Term("viewpoint", items, n_view, w_view * self.view)] if self.view > 0 else [],
+            groups=groups if self.duplicate > 0 else None,
+            stats=stats,
+            timings={"frame quality": t1 - t0, "viewpoint": time.perf_counter() - t1},
+        )
+
+
+@dataclass
+class ViewGeometry:
+    """A pool's pose-free viewpoint geometry (pool positions).
+
+    Attributes:
+        dist: ``(n, n)`` viewpoint distances.
+        ordered: Whether ``dist`` is the cumulative image motion (else appearance).
+        groups: ``(n,)`` near-duplicate group of each frame.
+        weights: ``(n,)`` frame weights of the viewpoint term (sum 1).
+    """
+
+    dist: np.ndarray
+    ordered: bool
+    groups: np.ndarray
+    weights: np.ndarray
+
+
+def viewpoint_geometry(thumbs: np.ndarray, *, order: str, duplicate: float) -> ViewGeometry:
+    """Distances, order, near-duplicate groups and frame weights of grey thumbnails.
+
+    Args:
+        thumbs: ``(n, h, w)`` grey thumbnails in input order.
+        order: ``"auto"``, ``"capture"`` or ``"none"`` (see :class:`ConMax3DView`).
+        duplicate: Near-duplicate threshold, a fraction of the median step (0: none).
+    """
+    n = len(thumbs)
+    desc = appearance_descriptors(np.repeat(np.asarray(thumbs)[..., None], 3, axis=3))
+    ordered = order == "capture" or (order == "auto" and is_ordered(desc))
+    if ordered:
+        dist = motion_distances(step_motion(thumbs).cumulative)
+        steps = np.diag(dist, 1)
+    else:
+        dist = appearance_distances(desc)
+        steps = (dist + np.diag(np.full(n, np.inf))).min(axis=1) if n > 1 else np.zeros(0)
+    eps = duplicate * float(np.median(steps)) if len(steps) else 0.0
+    groups = duplicate_groups(dist, eps, ordered) if duplicate > 0 else np.arange(n)
+    return ViewGeometry(dist, ordered, groups, frame_weights(dist, groups, ordered))

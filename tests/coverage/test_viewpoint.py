@@ -1,0 +1,93 @@
+"""The pose-free viewpoint term: exact cases, engine agreement, pause and quality behaviour."""
+
+import numpy as np
+import pytest
+
+from conmax3d.coverage.viewpoint import (
+    appearance_distances,
+    duplicate_groups,
+    frame_weights,
+    motion_distances,
+    quality_levels,
+    viewpoint_elements,
+)
+from conmax3d.selectors.greedy import coverage_total, greedy_lazy, greedy_naive
+
+
+def test_viewpoint_elements_exact():
+    # 3 frames at motion 0, 1, 2; k = 1, extent 2: radii 0.5, 1, 2
+    d = motion_distances(np.array([0.0, 1.0, 2.0]))
+    w = np.full(3, 1 / 3)
+    items, n, ew = viewpoint_elements(
+        d, 1, w, np.zeros(3, np.int64), radii=(0.25, 0.5, 1.0), n_quality=1
+    )
+    assert n == 9
+    assert ew.sum() == pytest.approx(1.0)
+    # element j * 3 + l: frame 1 is within 1 of frames 0 and 2 (radii 1, 2), 0 of itself
+    assert items[1].tolist() == [1, 2, 3, 4, 5, 7, 8]
+    assert items[0].tolist() == [0, 1, 2, 4, 5, 8]
+    # the middle frame is the 1-median: greedy picks it first
+    assert greedy_lazy(items, n, 1, weights=ew)[0].item == 1
+
+
+def test_quality_levels_make_a_sharp_neighbour_win():
+    # frames 0 and 1 at the same viewpoint, frame 0 blurred (quality 0.3), 1 sharp
+    d = motion_distances(np.array([0.0, 0.0, 1.0, 2.0]))
+    lv = quality_levels(np.array([0.3, 0.95, 1.0, 1.0]))
+    assert lv.tolist() == [0, 2, 2, 2]
+    w = np.full(4, 0.25)
+    items, n, ew = viewpoint_elements(d, 2, w, lv)
+    assert coverage_total(items, n, [1], ew) > coverage_total(items, n, [0], ew)
+    picks = [s.item for s in greedy_lazy(items, n, 2, weights=ew)]
+    assert 0 not in picks
+
+
+def test_a_pause_weighs_nothing_and_is_one_group():
+    # motion 0..5 with a pause of 20 frames at 2
+    m = np.concatenate([[0.0, 1.0], np.full(20, 2.0), [3.0, 4.0, 5.0]])
+    d = motion_distances(m)
+    g = duplicate_groups(d, 1e-9, ordered=True)
+    assert len(np.unique(g)) == 6
+    w = frame_weights(d, g, ordered=True)
+    assert w.sum() == pytest.approx(1.0)
+    assert w[2:22].sum() == pytest.approx(w[1])  # the pause counts like one frame
+    items, n, ew = viewpoint_elements(d, 3, w, np.zeros(len(m), np.int64))
+    picks = [s.item for s in greedy_lazy(items, n, 3, weights=ew, groups=g)]
+    assert sum(2 <= p < 22 for p in picks) <= 1
+
+
+def test_unordered_weights_share_a_duplicate_group():
+    rng = np.random.default_rng(0)
+    desc = rng.normal(size=(5, 16))
+    desc = np.concatenate([desc, desc[:1], desc[:1]])
+    desc /= np.linalg.norm(desc, axis=1, keepdims=True)
+    d = appearance_distances(desc)
+    g = duplicate_groups(d, 1e-6, ordered=False)
+    assert g[0] == g[5] == g[6] and len(np.unique(g)) == 5
+    w = frame_weights(d, g, ordered=False)
+    assert w[[0, 5, 6]].sum() == pytest.approx(w[1])
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_lazy_matches_naive_on_viewpoint_terms(seed):
+    rng = np.random.default_rng(seed)
+    m = np.cumsum(rng.exponential(1.0, 30) * (rng.random(30) > 0.3))
+    d = motion_distances(m)
+    g = duplicate_groups(d, 0.05, ordered=True)
+    w = frame_weights(d, g, ordered=True)
+    items, n, ew = viewpoint_elements(d, 5, w, quality_levels(rng.random(30)))
+    for groups in (None, g):
+        naive = greedy_naive(items, n, 8, weights=ew, groups=groups)
+        lazy = greedy_lazy(items, n, 8, weights=ew, groups=groups)
+        assert [s.item for s in lazy] == [s.item for s in naive]
+        assert np.allclose([s.gain for s in lazy], [s.gain for s in naive])
+
+
+def test_picks_spread_along_the_motion_coordinate():
+    # frames dense at the start (slow walk), sparse after: picks follow motion, not count
+    m = np.concatenate([np.linspace(0, 1, 60), np.linspace(1.1, 10, 40)])
+    d = motion_distances(m)
+    g = np.arange(len(m))
+    items, n, ew = viewpoint_elements(d, 5, frame_weights(d, g, True), np.zeros(100, np.int64))
+    picks = sorted(s.item for s in greedy_lazy(items, n, 5, weights=ew))
+    assert sum(p < 60 for p in picks) <= 1

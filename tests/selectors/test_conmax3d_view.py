@@ -1,0 +1,105 @@
+"""``conmax3d-view``: order detection, the unordered fallback, terms per pick, the concept cap."""
+
+import numpy as np
+import pytest
+
+import conmax3d
+from conmax3d.coverage.spread import appearance_descriptors
+from conmax3d.errors import UsageError
+from conmax3d.outputs.write import selection_document
+from conmax3d.selectors.conmax3d_view import (
+    ConMax3DView,
+    capped_min_cluster_size,
+    is_ordered,
+    viewpoint_geometry,
+)
+
+
+def _walk(n: int, seed: int = 0, pause: int = 0) -> np.ndarray:
+    """Grey crops of a smooth random texture, the window moving 2 px a frame (a pan)."""
+    from scipy import ndimage
+
+    rng = np.random.default_rng(seed)
+    tex = ndimage.gaussian_filter(rng.random((48, 48 + 2 * n + 8)), 5.0)
+    crops = [tex[:, 2 * i : 2 * i + 48] for i in range(n)]
+    if pause:
+        crops = crops[: n // 2] + [crops[n // 2]] * pause + crops[n // 2 :]
+    return np.stack(crops).astype(np.float32)
+
+
+def test_capped_min_cluster_size():
+    assert capped_min_cluster_size(20, 16) == 5
+    assert capped_min_cluster_size(60, 16) == 15
+    assert capped_min_cluster_size(706, 16) == 16
+    assert capped_min_cluster_size(5, 16) == 2
+
+
+def test_capture_order_is_detected_and_a_shuffle_falls_back_to_appearance():
+    t = _walk(40)
+    rgb = np.repeat(t[..., None], 3, axis=3)
+    assert is_ordered(appearance_descriptors(rgb))
+    geo = viewpoint_geometry(t, order="auto", duplicate=0.25)
+    assert geo.ordered
+    # cumulative motion: about 2 px of 48 per step, so distances grow with the frame gap
+    assert geo.dist[0, 39] > geo.dist[0, 20] > geo.dist[0, 1] > 0
+    perm = np.random.default_rng(1).permutation(40)
+    shuffled = viewpoint_geometry(t[perm], order="auto", duplicate=0.25)
+    assert not shuffled.ordered
+    # the appearance distance still ranks true neighbours nearest
+    inv = np.argsort(perm)
+    d = shuffled.dist[np.ix_(inv, inv)]
+    assert d[0, 1] < d[0, 20]
+
+
+def test_a_pause_is_one_duplicate_group_in_both_orders():
+    t = _walk(30, pause=15)
+    for order in ("capture", "none"):
+        geo = viewpoint_geometry(t, order=order, duplicate=0.25)
+        pause = geo.groups[15:31]
+        assert len(np.unique(pause)) == 1, order
+        assert geo.weights[15:31].sum() <= 2.5 * np.median(geo.weights)
+
+
+def test_selector_records_terms_and_params(synthetic_scene, tmp_path):
+    sel = conmax3d.select(
+        synthetic_scene,
+        4,
+        method="conmax3d-view",
+        params={"embedder": "color", "dims": 4},
+        cache_dir=tmp_path,
+    )
+    r = sel.result
+    assert r.method == "conmax3d-view"
+    assert len(r.picks) == 4 and len(set(r.indices)) == 4
+    assert {"concepts", "viewpoint"} <= set(r.picks[0].term_gains)
+    assert all(p.term in {"concepts", "viewpoint", None} for p in r.picks)
+    assert r.params["view"] == 1.0 and r.params["concept_cap"] == 16
+    assert r.stats["viewpoint_distance"] in {"cumulative image motion", "appearance"}
+    data = selection_document(sel)
+    assert data["picks"][0]["term"] in {"concepts", "viewpoint"}
+    assert set(data["picks"][0]["term_gains"]) == {"concepts", "viewpoint"}
+
+
+def test_view_weight_zero_is_concepts_with_the_cap(synthetic_scene, tmp_path):
+    params = {"embedder": "color", "dims": 4}
+    a = conmax3d.select(
+        synthetic_scene,
+        3,
+        method=ConMax3DView(view=0.0, duplicate=0.0, **params),
+        cache_dir=tmp_path,
+    )
+    b = conmax3d.select(
+        synthetic_scene,
+        3,
+        method="conmax3d",
+        params={**params, "min_cluster_size": 3},
+        cache_dir=tmp_path,
+    )
+    assert a.indices == b.indices
+
+
+def test_bad_parameters_are_one_line_errors():
+    with pytest.raises(UsageError, match="order"):
+        ConMax3DView(order="sideways")
+    with pytest.raises(UsageError, match="view"):
+        ConMax3DView(view=-1.0)
