@@ -195,6 +195,8 @@ class Page:
                 )
             if p.get("score") is not None:
                 lines.append(f"<div>score {num(p['score'])}</div>")
+            if p.get("term"):
+                lines.append(f"<div>won by the <b>{esc(str(p['term']))}</b> term</div>")
             newc = list(p.get("new_concepts") or [])
             if newc:
                 lines.append(

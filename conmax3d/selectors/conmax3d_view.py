@@ -7,11 +7,13 @@ The objective is the weighted sum, through the one greedy engine, of
   images, refined by frame quality (:mod:`conmax3d.coverage.viewpoint`; weight ``view``):
   every pool frame wants a sharp, well-exposed pick near it in viewpoint;
 
-with near-duplicates (a pause: consecutive frames with almost no motion between them)
-grouped so that the greedy takes at most one frame of each group, and weighted by their
-share of the motion so that a pause adds no weight. Concepts are clustered with
-``min_cluster_size = min(N // 4, concept_cap)`` (:func:`capped_min_cluster_size`), so that a
-long capture still yields concepts of about the size a short one does. Each pick records
+with at most one pick in each of ``k`` equal-motion segments of the capture (``spacing``;
+without capture order, near-duplicates are grouped instead so that the greedy takes at most
+one frame of each group), and every frame weighted by its share of the motion so that a
+pause (consecutive frames with almost no motion between them) adds no weight. Concepts are
+clustered with ``min_cluster_size = min(N // 4, concept_cap)``
+(:func:`capped_min_cluster_size`), so that a long capture still yields concepts of about
+the size a short one does. Each pick records
 which term gave it the most (``term`` in selection.json). docs/benchmarks.md ("Dense
 captures", the pose-proximity pre-screen) has the measurements behind the defaults.
 """
@@ -39,11 +41,13 @@ from conmax3d.features.motion import step_motion
 from conmax3d.registry import SELECTORS
 from conmax3d.selectors.base import SelectContext
 from conmax3d.selectors.conmax3d import ConMax3D, ExtraTerms, Term
+from conmax3d.selectors.motion import motion_segments
 
 if TYPE_CHECKING:
     from conmax3d.sources.base import FrameSet
 
 ORDERS = ("auto", "capture", "none")
+SPACINGS = ("segments", "free")
 
 #: Frames whose viewpoint neighbours set the reference for relative quality.
 QUALITY_NEIGHBOURS = 9
@@ -83,6 +87,11 @@ class ConMax3DView(ConMax3D):
         concept_cap: Largest HDBSCAN ``min_cluster_size`` (ignored when
             ``min_cluster_size`` is set).
         thumb_side: Long side of the grey thumbnails the motion is estimated on.
+        spacing: ``"segments"``: in capture order, at most one pick in each of ``k``
+            equal-motion segments (:func:`conmax3d.selectors.motion.motion_segments`; a
+            partition matroid, so a pause, which adds no motion, lies in one segment), the
+            objective choosing the frame of each; ``"free"``: the near-duplicate groups
+            only. Without capture order both are ``"free"``.
     """
 
     view: float = 1.0
@@ -91,6 +100,7 @@ class ConMax3DView(ConMax3D):
     duplicate: float = 0.25
     concept_cap: int = 16
     thumb_side: int = 128
+    spacing: str = "segments"
     name: str = field(default="conmax3d-view", init=False)
 
     def __post_init__(self) -> None:
@@ -100,6 +110,7 @@ class ConMax3DView(ConMax3D):
         check_float("duplicate", self.duplicate, low=0.0)
         check_int("concept_cap", self.concept_cap, low=2)
         check_int("thumb_side", self.thumb_side, low=16)
+        check_choice("spacing", self.spacing, SPACINGS)
 
     def concept_min_cluster_size(self, n_frames: int) -> int | None:
         if self.min_cluster_size is not None:
@@ -122,6 +133,10 @@ class ConMax3DView(ConMax3D):
         view_items, n_view, w_view = viewpoint_elements(geo.dist, k, geo.weights, levels)
         local_groups = geo.groups
         ordered = geo.ordered
+        if ordered and self.spacing == "segments" and len(pool):
+            local_groups = np.zeros(len(pool), dtype=np.int64)
+            for g, seg in enumerate(motion_segments(geo.dist[0], k)):
+                local_groups[seg] = g
         items = [np.zeros(0, np.int64) for _ in range(n)]
         for j, i in enumerate(pool):
             items[i] = view_items[j]
@@ -136,7 +151,9 @@ class ConMax3DView(ConMax3D):
             stats["quality_below_half"] = int(np.sum(quality < 0.5))
         return ExtraTerms(
             terms=[Term("viewpoint", items, n_view, w_view * self.view)] if self.view > 0 else [],
-            groups=groups if self.duplicate > 0 else None,
+            groups=groups
+            if self.duplicate > 0 or (ordered and self.spacing == "segments")
+            else None,
             stats=stats,
             timings={"frame quality": t1 - t0, "viewpoint": time.perf_counter() - t1},
         )

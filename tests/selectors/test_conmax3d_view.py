@@ -103,3 +103,29 @@ def test_bad_parameters_are_one_line_errors():
         ConMax3DView(order="sideways")
     with pytest.raises(UsageError, match="view"):
         ConMax3DView(view=-1.0)
+
+
+@pytest.mark.parametrize("spacing", ["segments", "free"])
+def test_spacing_picks_k_distinct_frames_and_segments_spread_them(
+    synthetic_scene, tmp_path, spacing
+):
+    from conmax3d.features.frame_quality import measure_frames
+    from conmax3d.selectors.motion import motion_segments
+    from conmax3d.sources import open_source
+
+    sel = conmax3d.select(
+        synthetic_scene,
+        4,
+        method=ConMax3DView(spacing=spacing, embedder="color", dims=4),
+        cache_dir=tmp_path,
+    )
+    assert len(set(sel.indices)) == 4
+    if spacing == "segments":
+        frames = open_source(synthetic_scene)
+        geo = viewpoint_geometry(
+            measure_frames(frames, range(len(frames))).thumbs, order="auto", duplicate=0.25
+        )
+        if geo.ordered:
+            segs = motion_segments(geo.dist[0], 4)
+            owner = {i: g for g, s in enumerate(segs) for i in s}
+            assert len({owner[i] for i in sel.indices}) == 4
