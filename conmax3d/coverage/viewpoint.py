@@ -10,7 +10,10 @@ over a pose-free viewpoint distance ``d(j, s)``:
 A weighted coverage function over elements ``(j, l, q)`` (monotone submodular), so it runs
 through the one greedy engine beside the concept term. The radii are fractions of
 ``D / k`` (``D``: the extent of the distances, ``k``: the budget), so the term asks for
-``k`` evenly spread picks whatever the scene's scale. The quality levels make a frame of
+``k`` evenly spread picks whatever the scene's scale; for the appearance distance, which
+saturates instead of adding up along the path, the unit is the distance within which a
+frame has about ``2 / k`` of the others (:func:`quantile_unit`), which is ``D / k`` again on a
+path walked at constant speed. The quality levels make a frame of
 higher quality (:mod:`conmax3d.features.frame_quality`) cover strictly more: of two frames
 at almost the same viewpoint the sharp, well-exposed one gains more.
 
@@ -87,6 +90,23 @@ def frame_weights(dist: np.ndarray, groups: np.ndarray, ordered: bool) -> np.nda
     return w / w.sum() if n else w
 
 
+def quantile_unit(dist: np.ndarray, k: int) -> float:
+    """The distance within which a frame has ``2 / k - 1 / k**2`` of the other frames.
+
+    That is the share of pairs within ``extent / k`` on a capture walked at constant speed
+    with ``d = |m_i - m_j|``, so there the unit is ``extent / k``
+    (the default unit of :func:`viewpoint_elements`); for an appearance distance, which
+    saturates a few steps away instead of adding up, it keeps the radii at the scale of
+    the ``k`` picks' neighbourhoods.
+    """
+    n = dist.shape[0]
+    if n < 2:
+        return 0.0
+    off = dist[~np.eye(n, dtype=bool)]
+    k = max(k, 1)
+    return float(np.quantile(off, min(1.0, (2.0 * k - 1.0) / k**2)))
+
+
 def quality_levels(quality: np.ndarray, thresholds: tuple[float, ...] = QUALITY_THRESHOLDS):
     """``(N,)`` level ``0..len(thresholds)`` of each frame's quality in ``[0, 1]``."""
     q = np.asarray(quality, dtype=np.float64)
@@ -101,6 +121,7 @@ def viewpoint_elements(
     *,
     radii: tuple[float, ...] = RADII,
     n_quality: int = len(QUALITY_THRESHOLDS) + 1,
+    unit: float | None = None,
 ) -> tuple[list[np.ndarray], int, np.ndarray]:
     """Coverage items of the viewpoint term.
 
@@ -111,6 +132,9 @@ def viewpoint_elements(
         levels: ``(N,)`` quality level of each frame, ``0..n_quality - 1``.
         radii: Radii as fractions of ``extent / k``.
         n_quality: Number of quality levels.
+        unit: The distance the radii are fractions of (default ``extent / k``, right for
+            a distance that adds up along the path; :func:`quantile_unit` for one that
+            saturates).
 
     Returns:
         ``(items, n_elements, element_weights)``: frame ``s`` covers ``(j * L + l) * Q + q``
@@ -121,7 +145,7 @@ def viewpoint_elements(
     k = check_int("k", k, low=1)
     n_l, n_q = len(radii), n_quality
     extent = float(dist.max())
-    r = np.asarray(radii, dtype=np.float64) * (extent / k)
+    r = np.asarray(radii, dtype=np.float64) * (extent / k if unit is None else unit)
     if extent <= 0:  # no motion at all: only a frame covers itself
         r = np.zeros_like(r)
     items = []

@@ -33,6 +33,7 @@ from conmax3d.coverage.viewpoint import (
     frame_weights,
     motion_distances,
     quality_levels,
+    quantile_unit,
     viewpoint_elements,
 )
 from conmax3d.errors import check_choice, check_float, check_int
@@ -49,6 +50,9 @@ if TYPE_CHECKING:
 ORDERS = ("auto", "capture", "none")
 SPACINGS = ("segments", "free")
 
+#: A set is in capture order when consecutive frames are this much closer than any two.
+ORDER_RATIO = 0.8
+
 #: Frames whose viewpoint neighbours set the reference for relative quality.
 QUALITY_NEIGHBOURS = 9
 
@@ -60,13 +64,14 @@ def capped_min_cluster_size(n_frames: int, cap: int) -> int:
 
 def is_ordered(descriptors: np.ndarray) -> bool:
     """Whether the frames' order follows the camera path: consecutive frames are closer in
-    appearance than half the median distance between any two frames."""
+    appearance than :data:`ORDER_RATIO` times the median distance between any two frames
+    (a shuffled set has a ratio near 1; bonsai's walk-around photos 0.58, 7 degrees apart)."""
     n = len(descriptors)
     if n < 3:
         return True
     dist = appearance_distances(descriptors)
     consecutive = float(np.median(np.diag(dist, 1)))
-    return consecutive < 0.5 * float(np.median(dist[np.triu_indices(n, 1)]))
+    return consecutive < ORDER_RATIO * float(np.median(dist[np.triu_indices(n, 1)]))
 
 
 @SELECTORS.register("conmax3d-view")
@@ -130,7 +135,8 @@ class ConMax3DView(ConMax3D):
             nearest = np.argsort(geo.dist, axis=1, kind="stable")[:, :QUALITY_NEIGHBOURS]
             quality = relative_quality(m, list(nearest))
             levels = quality_levels(quality)
-        view_items, n_view, w_view = viewpoint_elements(geo.dist, k, geo.weights, levels)
+        unit = None if geo.ordered else quantile_unit(geo.dist, k)
+        view_items, n_view, w_view = viewpoint_elements(geo.dist, k, geo.weights, levels, unit=unit)
         local_groups = geo.groups
         ordered = geo.ordered
         if ordered and self.spacing == "segments" and len(pool):

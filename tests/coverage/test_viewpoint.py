@@ -9,6 +9,7 @@ from conmax3d.coverage.viewpoint import (
     frame_weights,
     motion_distances,
     quality_levels,
+    quantile_unit,
     viewpoint_elements,
 )
 from conmax3d.selectors.greedy import coverage_total, greedy_lazy, greedy_naive
@@ -91,3 +92,9 @@ def test_picks_spread_along_the_motion_coordinate():
     items, n, ew = viewpoint_elements(d, 5, frame_weights(d, g, True), np.zeros(100, np.int64))
     picks = sorted(s.item for s in greedy_lazy(items, n, 5, weights=ew))
     assert sum(p < 60 for p in picks) <= 1
+
+
+def test_quantile_unit_is_extent_over_k_on_an_even_path():
+    d = motion_distances(np.arange(201, dtype=float))
+    assert quantile_unit(d, 10) == pytest.approx(200 / 10, rel=0.06)
+    assert quantile_unit(d[:1, :1], 10) == 0.0
