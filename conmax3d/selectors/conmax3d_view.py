@@ -94,7 +94,7 @@ class ConMax3DView(ConMax3D):
         thumb_side: Long side of the grey thumbnails the motion is estimated on.
         spacing: ``"segments"``: in capture order, at most one pick in each of ``k``
             equal-motion segments (:func:`conmax3d.selectors.motion.motion_segments`; a
-            partition matroid, so a pause, which adds no motion, lies in one segment), the
+            partition matroid, so a still pause, which adds no motion, lies in one segment), the
             objective choosing the frame of each; ``"free"``: the near-duplicate groups
             only. Without capture order both are ``"free"``.
     """
