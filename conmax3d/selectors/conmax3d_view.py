@@ -1,0 +1,204 @@
+"""``conmax3d-view``: concept coverage plus pose-free viewpoint spread and frame quality.
+
+The objective is the weighted sum, through the one greedy engine, of
+
+* ``concepts``: the ConMax3D concept-pixel coverage (normalised to 1 for the pool);
+* ``viewpoint``: a facility-location term over a viewpoint distance estimated from the
+  images, refined by frame quality (:mod:`conmax3d.coverage.viewpoint`; weight ``view``):
+  every pool frame wants a sharp, well-exposed pick near it in viewpoint;
+
+with at most one pick in each of ``k`` equal-motion segments of the capture (``spacing``;
+without capture order, near-duplicates are grouped instead so that the greedy takes at most
+one frame of each group), and every frame weighted by its share of the motion so that a
+pause (consecutive frames with almost no motion between them) adds no weight. Concepts are
+clustered with ``min_cluster_size = min(N // 4, concept_cap)``
+(:func:`capped_min_cluster_size`), so that a long capture still yields concepts of about
+the size a short one does. Each pick records
+which term gave it the most (``term`` in selection.json). docs/benchmarks.md ("Dense
+captures", the pose-proximity pre-screen) has the measurements behind the defaults.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from conmax3d.coverage.spread import appearance_descriptors
+from conmax3d.coverage.viewpoint import (
+    appearance_distances,
+    duplicate_groups,
+    frame_weights,
+    motion_distances,
+    quality_levels,
+    quantile_unit,
+    viewpoint_elements,
+)
+from conmax3d.errors import check_choice, check_float, check_int
+from conmax3d.features.frame_quality import measure_frames, relative_quality
+from conmax3d.features.motion import step_motion
+from conmax3d.registry import SELECTORS
+from conmax3d.selectors.base import SelectContext
+from conmax3d.selectors.conmax3d import ConMax3D, ExtraTerms, Term
+from conmax3d.selectors.motion import motion_segments
+
+if TYPE_CHECKING:
+    from conmax3d.sources.base import FrameSet
+
+ORDERS = ("auto", "capture", "none")
+SPACINGS = ("segments", "free")
+
+#: A set is in capture order when consecutive frames are this much closer than any two.
+ORDER_RATIO = 0.8
+
+#: Frames whose viewpoint neighbours set the reference for relative quality.
+QUALITY_NEIGHBOURS = 9
+
+
+def capped_min_cluster_size(n_frames: int, cap: int) -> int:
+    """``max(2, min(n_frames // 4, cap))``: the paper's rule up to ``cap`` frames."""
+    return max(2, min(n_frames // 4, cap))
+
+
+def is_ordered(descriptors: np.ndarray) -> bool:
+    """Whether the frames' order follows the camera path: consecutive frames are closer in
+    appearance than :data:`ORDER_RATIO` times the median distance between any two frames
+    (a shuffled set has a ratio near 1; bonsai's walk-around photos 0.58, 7 degrees apart)."""
+    n = len(descriptors)
+    if n < 3:
+        return True
+    dist = appearance_distances(descriptors)
+    consecutive = float(np.median(np.diag(dist, 1)))
+    return consecutive < ORDER_RATIO * float(np.median(dist[np.triu_indices(n, 1)]))
+
+
+@SELECTORS.register("conmax3d-view")
+@dataclass
+class ConMax3DView(ConMax3D):
+    """ConMax3D with viewpoint spread, frame quality and near-duplicate suppression.
+
+    Attributes:
+        view: Weight of the ``viewpoint`` term against the concept term (both 1 for the
+            whole pool).
+        order: ``"capture"``: the input order is the capture path and the viewpoint
+            distance is the cumulative image motion; ``"none"``: an unordered set, the
+            distance is the appearance distance of grey thumbnails; ``"auto"``: capture
+            order when consecutive frames look alike (:func:`is_ordered`).
+        quality: Whether frame quality (blur, exposure) refines the viewpoint term.
+        duplicate: Frames closer than this fraction of the median step between
+            neighbours are near-duplicates (0: none).
+        concept_cap: Largest HDBSCAN ``min_cluster_size`` (ignored when
+            ``min_cluster_size`` is set).
+        thumb_side: Long side of the grey thumbnails the motion is estimated on.
+        spacing: ``"segments"``: in capture order, at most one pick in each of ``k``
+            equal-motion segments (:func:`conmax3d.selectors.motion.motion_segments`; a
+            partition matroid, so a still pause, which adds no motion, lies in one segment), the
+            objective choosing the frame of each; ``"free"``: the near-duplicate groups
+            only. Without capture order both are ``"free"``.
+    """
+
+    view: float = 1.0
+    order: str = "auto"
+    quality: bool = True
+    duplicate: float = 0.25
+    concept_cap: int = 16
+    thumb_side: int = 128
+    spacing: str = "segments"
+    name: str = field(default="conmax3d-view", init=False)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_float("view", self.view, low=0.0)
+        check_choice("order", self.order, ORDERS)
+        check_float("duplicate", self.duplicate, low=0.0)
+        check_int("concept_cap", self.concept_cap, low=2)
+        check_int("thumb_side", self.thumb_side, low=16)
+        check_choice("spacing", self.spacing, SPACINGS)
+
+    def concept_min_cluster_size(self, n_frames: int) -> int | None:
+        if self.min_cluster_size is not None:
+            return self.min_cluster_size
+        return capped_min_cluster_size(n_frames, self.concept_cap)
+
+    def extra_terms(self, frames: FrameSet, k: int, ctx: SelectContext) -> ExtraTerms | None:
+        t0 = time.perf_counter()
+        n = len(frames)
+        pool = ctx.pool_indices(n)
+        m = measure_frames(frames, pool, thumb_side=self.thumb_side, progress=ctx.progress)
+        t1 = time.perf_counter()
+        geo = viewpoint_geometry(m.thumbs, order=self.order, duplicate=self.duplicate)
+        quality = None
+        levels = np.zeros(len(pool), np.int64)
+        if self.quality and len(pool):
+            nearest = np.argsort(geo.dist, axis=1, kind="stable")[:, :QUALITY_NEIGHBOURS]
+            quality = relative_quality(m, list(nearest))
+            levels = quality_levels(quality)
+        unit = None if geo.ordered else quantile_unit(geo.dist, k)
+        view_items, n_view, w_view = viewpoint_elements(geo.dist, k, geo.weights, levels, unit=unit)
+        local_groups = geo.groups
+        ordered = geo.ordered
+        if ordered and self.spacing == "segments" and len(pool):
+            local_groups = np.zeros(len(pool), dtype=np.int64)
+            for g, seg in enumerate(motion_segments(geo.dist[0], k)):
+                local_groups[seg] = g
+        items = [np.zeros(0, np.int64) for _ in range(n)]
+        for j, i in enumerate(pool):
+            items[i] = view_items[j]
+        groups = -1 - np.arange(n)  # frames outside the pool: a group each
+        groups[pool] = local_groups
+        stats: dict[str, Any] = {
+            "viewpoint_distance": "cumulative image motion" if ordered else "appearance",
+            "n_duplicate_groups": len(np.unique(local_groups)),
+        }
+        if quality is not None:
+            stats["quality_median"] = float(np.median(quality)) if len(quality) else 1.0
+            stats["quality_below_half"] = int(np.sum(quality < 0.5))
+        return ExtraTerms(
+            terms=[Term("viewpoint", items, n_view, w_view * self.view)] if self.view > 0 else [],
+            groups=groups
+            if self.duplicate > 0 or (ordered and self.spacing == "segments")
+            else None,
+            stats=stats,
+            timings={"frame quality": t1 - t0, "viewpoint": time.perf_counter() - t1},
+        )
+
+
+@dataclass
+class ViewGeometry:
+    """A pool's pose-free viewpoint geometry (pool positions).
+
+    Attributes:
+        dist: ``(n, n)`` viewpoint distances.
+        ordered: Whether ``dist`` is the cumulative image motion (else appearance).
+        groups: ``(n,)`` near-duplicate group of each frame.
+        weights: ``(n,)`` frame weights of the viewpoint term (sum 1).
+    """
+
+    dist: np.ndarray
+    ordered: bool
+    groups: np.ndarray
+    weights: np.ndarray
+
+
+def viewpoint_geometry(thumbs: np.ndarray, *, order: str, duplicate: float) -> ViewGeometry:
+    """Distances, order, near-duplicate groups and frame weights of grey thumbnails.
+
+    Args:
+        thumbs: ``(n, h, w)`` grey thumbnails in input order.
+        order: ``"auto"``, ``"capture"`` or ``"none"`` (see :class:`ConMax3DView`).
+        duplicate: Near-duplicate threshold, a fraction of the median step (0: none).
+    """
+    n = len(thumbs)
+    desc = appearance_descriptors(np.repeat(np.asarray(thumbs)[..., None], 3, axis=3))
+    ordered = order == "capture" or (order == "auto" and is_ordered(desc))
+    if ordered:
+        dist = motion_distances(step_motion(thumbs).cumulative)
+        steps = np.diag(dist, 1)
+    else:
+        dist = appearance_distances(desc)
+        steps = (dist + np.diag(np.full(n, np.inf))).min(axis=1) if n > 1 else np.zeros(0)
+    eps = duplicate * float(np.median(steps)) if len(steps) else 0.0
+    groups = duplicate_groups(dist, eps, ordered) if duplicate > 0 else np.arange(n)
+    return ViewGeometry(dist, ordered, groups, frame_weights(dist, groups, ordered))
