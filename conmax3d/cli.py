@@ -15,6 +15,7 @@ from typing import Any
 
 from conmax3d._version import __version__
 from conmax3d.errors import ConMax3DError, UsageError
+from conmax3d.pipeline.select import AUTO_COVERAGE, AUTO_K_MAX, AUTO_K_MIN, DEFAULT_VIDEO_FRAMES
 
 log = logging.getLogger("conmax3d")
 
@@ -69,7 +70,13 @@ def _add_select(sub: argparse._SubParsersAction) -> None:
         nargs="?",
         help="video file, image folder, LLFF/COLMAP/nerfstudio folder (omit with --demo)",
     )
-    p.add_argument("-k", type=int, default=10, help="number of frames to select (default 10)")
+    p.add_argument(
+        "-k",
+        type=_k_value,
+        default=10,
+        help="number of frames to select (default 10), or `auto`: the smallest k whose view "
+        "coverage reaches --coverage, within --k-min/--k-max",
+    )
     p.add_argument("--out", "-o", required=True, help="output folder (must be new or empty)")
     p.add_argument(
         "--demo",
@@ -79,20 +86,62 @@ def _add_select(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--method", default="conmax3d", help="selector (default conmax3d); see `conmax3d list`"
     )
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="seed of every random choice (default 0)")
+    a = p.add_argument_group("-k auto")
+    a.add_argument(
+        "--coverage",
+        type=float,
+        default=AUTO_COVERAGE,
+        help=f"view-coverage target of -k auto (default {AUTO_COVERAGE})",
+    )
+    a.add_argument("--k-min", type=int, default=AUTO_K_MIN, help=f"default {AUTO_K_MIN}")
+    a.add_argument("--k-max", type=int, default=AUTO_K_MAX, help=f"default {AUTO_K_MAX}")
+    r = p.add_argument_group("registration (sparse SfM with pycolmap on the picks)")
+    r.add_argument(
+        "--check-registration",
+        action="store_true",
+        help="report which picks would not register in one model",
+    )
+    r.add_argument(
+        "--ensure-registrable",
+        action="store_true",
+        help="bridge picks that would not register with frames halfway to a registered "
+        "pick: added within k + --margin, swapped beyond",
+    )
+    r.add_argument(
+        "--margin",
+        type=int,
+        default=None,
+        help="--ensure-registrable: frames it may add beyond k (default ceil(k/4))",
+    )
     g = p.add_argument_group("features (ConMax3D)")
     g.add_argument("--segmenter", default=None, help="felzenszwalb (default), slic or sam")
     g.add_argument("--sam-checkpoint", default=None, help="SAM checkpoint path (--segmenter sam)")
-    g.add_argument("--sam-model", default=None, choices=["vit_b", "vit_l", "vit_h"])
+    g.add_argument(
+        "--sam-model",
+        default=None,
+        choices=["vit_b", "vit_l", "vit_h"],
+        help="SAM backbone of the checkpoint (--segmenter sam; default vit_b)",
+    )
     g.add_argument("--embedder", default=None, help="efficientnet (default) or color")
     g.add_argument("--embed-mode", choices=["crop", "pool"], help="efficientnet: crop or pooled")
     _add_selector_params(p)
-    s = p.add_argument_group("input")
+    s = p.add_argument_group(
+        "input",
+        f"a video with none of --every/--fps/--max-frames is sampled at most "
+        f"{DEFAULT_VIDEO_FRAMES} frames, evenly over the clip",
+    )
     s.add_argument("--long-side", type=int, default=504, help="working resolution (default 504)")
     s.add_argument("--downscale", type=int, default=None, help="LLFF: use images_N")
     s.add_argument("--every", type=int, default=None, help="video: keep every N-th frame")
     s.add_argument("--fps", type=float, default=None, help="video: sample at this frame rate")
-    s.add_argument("--max-frames", type=int, default=None, help="video: at most this many")
+    s.add_argument(
+        "--max-frames",
+        type=int,
+        default=None,
+        help=f"video: at most this many (default {DEFAULT_VIDEO_FRAMES} when no sampling "
+        "option is given)",
+    )
     o = p.add_argument_group("output")
     o.add_argument("--link", action="store_true", help="symlink the images instead of copying")
     o.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
@@ -105,6 +154,15 @@ def _add_select(sub: argparse._SubParsersAction) -> None:
     o.add_argument("--cache", default=None, help="cache folder (default ~/.cache/conmax3d)")
     o.add_argument("--no-cache", action="store_true", help="disable the cache")
     _add_executor_flags(p)
+
+
+def _k_value(text: str) -> int | str:
+    if text == "auto":
+        return text
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer or auto, not {text!r}") from None
 
 
 def _add_executor_flags(p: argparse.ArgumentParser) -> None:
@@ -152,7 +210,7 @@ def _add_selector_params(p: argparse.ArgumentParser) -> None:
     has no such field refuses it by name. The defaults: `conmax3d list --params METHOD`.
     """
     from conmax3d.params import cli_parser, union_of_scalars
-    from conmax3d.registry import SELECTORS
+    from conmax3d.registry import SELECTORS, plain_text
 
     g = p.add_argument_group(
         "selector parameters",
@@ -163,7 +221,7 @@ def _add_selector_params(p: argparse.ArgumentParser) -> None:
     for param, takers in union_of_scalars(factories):
         if param.name in _OWN:
             continue
-        text = param.help.split(". ")[0].rstrip(".")
+        text = plain_text(param.help.split(". ")[0].rstrip("."))
         g.add_argument(
             param.flag,
             dest=f"param_{param.name}",
@@ -218,6 +276,14 @@ def _summary(sel: Any, out: Path) -> str:
             f"  concepts: {st['n_concepts']}, outlier segments: "
             f"{100 * st['outlier_fraction']:.0f}% of {st['n_segments']}"
         )
+    if sel.k_auto:
+        lines.append(f"  k = {sel.k_auto['k']}: {sel.k_auto['rule']}")
+    if sel.registration:
+        chk = sel.registration["checks"]
+        lines.append(
+            "  registered (sparse SfM on the picks): "
+            + " -> ".join(f"{100 * c['registered_fraction']:.0f}%" for c in chk)
+        )
     lines.append("  time: " + ", ".join(f"{k} {v:.1f}s" for k, v in tm.items()))
     lines.append("  frames: " + " ".join(sel.names))
     return "\n".join(lines)
@@ -250,6 +316,11 @@ def cmd_select(a: argparse.Namespace) -> int:
         every=a.every,
         fps=a.fps,
         max_frames=a.max_frames,
+        coverage=a.coverage,
+        k_min=a.k_min,
+        k_max=a.k_max,
+        registration=_registration_mode(a),
+        margin=a.margin,
         progress=bars,
         executor=_executor(a),
     )
@@ -260,6 +331,14 @@ def cmd_select(a: argparse.Namespace) -> int:
         log.info("report: %s", out / "report.html")
     print(_summary(sel, out))
     return 0
+
+
+def _registration_mode(a: argparse.Namespace) -> str:
+    if a.margin is not None and not a.ensure_registrable:
+        raise UsageError("--margin needs --ensure-registrable")
+    if a.ensure_registrable:
+        return "ensure"
+    return "check" if a.check_registration else "off"
 
 
 def _report_into(tmp: Path) -> None:
@@ -310,12 +389,15 @@ def cmd_list(a: argparse.Namespace) -> int:
         pass
     else:
         registries.append(BACKENDS)
-    for reg in registries:
+    for n, reg in enumerate(registries):
         try:
             names = reg.names()
         except ImportError:
             names = []
-        print(f"{reg.role + 's':<24} {', '.join(names)}")
+        print(("\n" if n else "") + f"{reg.role}s:")
+        for name in names:
+            print(f"  {name:<18} {reg.describe(name)}")
+    print("\nparameters and defaults of a selector: conmax3d list --params METHOD")
     return 0
 
 
@@ -365,14 +447,18 @@ def _setup_logging(debug: bool) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="conmax3d", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="conmax3d",
+        description="conmax3d: pick the best k frames of a video or image folder for 3D "
+        "reconstruction. `conmax3d COMMAND --help` for a command's options.",
+    )
     parser.add_argument("--version", action="version", version=f"conmax3d {__version__}")
     parser.add_argument("--debug", action="store_true", help="show tracebacks and debug logs")
     parser.add_argument("--quiet", "-q", action="store_true", help="no progress bars")
     sub = parser.add_subparsers(dest="command", required=True)
     _add_select(sub)
     r = sub.add_parser("report", help="write report.html for an existing selection folder")
-    r.add_argument("run_dir")
+    r.add_argument("run_dir", help="a `conmax3d select` output folder (has selection.json)")
     r.add_argument(
         "--explain",
         action="append",

@@ -9,12 +9,18 @@ dependencies are only imported when a component runs. Callers build components b
 from __future__ import annotations
 
 import importlib
+import re
 from collections.abc import Callable, Iterator
 from typing import Any, Generic, TypeVar
 
 from conmax3d.errors import UsageError
 
 T = TypeVar("T")
+
+
+def plain_text(text: str) -> str:
+    """Docstring text for a terminal: RST roles and double backticks removed."""
+    return re.sub(r":\w+:`~?([^`]+)`", r"\1", text).replace("``", "")
 
 
 class Registry(Generic[T]):
@@ -61,6 +67,15 @@ class Registry(Generic[T]):
             raise UsageError(
                 f"unknown {self.role} {name!r}: expected one of {', '.join(self._factories)}"
             ) from None
+
+    def describe(self, name: str) -> str:
+        """One plain-text line about ``name``: the first sentence of its factory's docstring."""
+        doc = (self.get(name).__doc__ or "").strip().split("\n\n")[0]
+        text = " ".join(doc.split())
+        text = re.sub(r"\s*\(see the module docstring\)", "", text)
+        text = plain_text(text)
+        m = re.search(r"\.(\s|$)", text)
+        return text[: m.start()] if m else text
 
     def create(self, name: str, **params: Any) -> T:
         """Build the component ``name`` with keyword parameters."""

@@ -43,3 +43,61 @@ def test_conmax3d_options_reach_the_selector_or_are_refused(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "bad parameters for selector 'uniform'" in err and "bitmap_scale" in err
     assert not (tmp_path / "b").exists()
+
+
+def test_list_gives_one_plain_line_per_component(capsys):
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    lines = {ln.split()[0]: ln for ln in out.splitlines() if ln.startswith("  ")}
+    for name in ("conmax3d", "uniform", "pcm", "felzenszwalb", "efficientnet"):
+        assert len(lines[name].split()) > 3, lines[name]  # the name and a description
+    assert "``" not in out and "see the module docstring" not in out
+
+
+def test_help_is_plain_and_names_the_defaults(capsys):
+    assert main(["--help"]) == 0
+    top = capsys.readouterr().out
+    assert "``" not in top
+    assert main(["select", "--help"]) == 0
+    text = capsys.readouterr().out
+    assert "``" not in text and ":class:" not in text
+    assert "at most 300" in " ".join(text.split())  # the default video sampling
+    for flag in ("--seed", "--sam-model", "--check-registration", "--ensure-registrable"):
+        after = text.split(flag, 1)[1].split("\n  -", 1)[0]
+        assert len(after.split()) > 2, flag  # has help text
+    assert main(["report", "--help"]) == 0
+    assert "selection.json" in capsys.readouterr().out
+
+
+def test_k_auto_on_the_demo_records_rule_and_curve(tmp_path, capsys):
+    import json
+
+    out = tmp_path / "auto"
+    assert main(["-q", "select", "--demo", "-k", "auto", "--k-min", "4", "--out", str(out)]) == 0
+    doc = json.loads((out / "selection.json").read_text())
+    auto = doc["k_auto"]
+    assert auto["curve"] == "view" and auto["k_min"] == 4 and auto["target"] == 0.95
+    assert doc["k"] == auto["k"] == doc["k_requested"] >= 4
+    assert doc["view_curve"] and auto["values"] == doc["view_curve"][: len(auto["values"])]
+    assert "-k auto" in (out / "report.html").read_text()
+    assert f"k = {auto['k']}" in capsys.readouterr().out
+
+
+def test_k_auto_needs_a_curve_and_margin_needs_ensure(tmp_path, capsys):
+    args = ["select", "--demo", "--out", str(tmp_path / "o")]
+    assert main([*args, "-k", "auto", "--method", "uniform"]) == 2
+    assert "coverage curve" in capsys.readouterr().err
+    assert main([*args, "--margin", "2"]) == 2
+    assert "--ensure-registrable" in capsys.readouterr().err
+    assert main([*args, "-k", "many"]) == 2
+
+
+def test_a_selector_warning_is_logged_once(tmp_path, capsys):
+    # 20 of the demo's 24 frames exhaust the concept coverage: the fill rule warns.
+    assert (
+        main(["-q", "select", "--demo", "-k", "20", "--no-report", "--out", str(tmp_path / "o")])
+        == 0
+    )
+    err = capsys.readouterr().err
+    assert err.count("concept coverage was exhausted") == 1
+    assert "WARNING: concept coverage was exhausted" in err

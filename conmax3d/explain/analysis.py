@@ -23,6 +23,9 @@ OUTLIER_RGB = (0.55, 0.55, 0.55)
 #: A coverage curve: covered fraction after 1, 2, ... picks.
 CurveLike = Sequence[float] | np.ndarray
 
+#: What the view-coverage curve measures, in the verdict's words.
+VIEW_QUANTITY = "frames' appearance (view coverage: how near every frame is to a selected one)"
+
 #: Coverage levels whose budgets the report names.
 LEVELS = (0.90, 0.95, 0.99)
 
@@ -121,6 +124,7 @@ def budget_advice(
         kk = levels[lv]
         return f"k = {kk}" if kk is not None else "more frames than the pool has"
 
+    span = f"k = {k95} to {k99}" if k95 != k99 else f"k = {k99}"
     if cov < LEVELS[0]:
         verdict = "small"
         text = (
@@ -134,7 +138,7 @@ def budget_advice(
             f"The budget is larger than coverage needs: 99% of the {quantity} are already "
             f"covered at k = {k99} (95% at k = {k95}), so the last {k - k99} frames add "
             f"under 1%. Extra views can still help a reconstruction (more overlap between "
-            f"views), but if frames are costly, k = {k95} to {k99} is enough for coverage."
+            f"views), but if frames are costly, {span} is enough for coverage."
         )
     else:
         verdict = "good"

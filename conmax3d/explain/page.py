@@ -137,7 +137,24 @@ class Page:
         of = f"{int(pts):,}" if isinstance(pts, int | float) else "all"
         ylabel = f"covered {quantity} (fraction of {of})"
         n_filled = sum(bool(p.get("filled")) for p in run.picks)
-        adv = an.budget_advice(curve, k, n_filled=n_filled, quantity=quantity)
+        view = run.view_curve
+        if view is not None:
+            # The concept curve collapses with the concepts (two concepts: 99% at k = 2),
+            # so the verdict reads the view coverage, which does not depend on them.
+            adv = an.budget_advice(view, k, n_filled=n_filled, quantity=an.VIEW_QUANTITY)
+            k99 = an.k_for_level(curve, 0.99)
+            adv_text = adv.text + (
+                f" (The {quantity} curve below reaches 99% at k = {k99}: it saturates as soon "
+                f"as every concept is seen, so with few concepts it is no budget guide.)"
+                if k99 is not None
+                else ""
+            )
+        else:
+            adv = an.budget_advice(curve, k, n_filled=n_filled, quantity=quantity)
+            adv_text = adv.text
+        auto = run.selection.get("k_auto")
+        if auto:
+            adv_text = f"k = {auto['k']} was chosen by -k auto: {auto['rule']}. " + adv_text
         fg.coverage_curve(
             self.fig_dir / "coverage.png",
             full,
@@ -155,7 +172,7 @@ class Page:
         self.parts.append(
             "<h2 id='budget'>Is k right? The coverage curve</h2>"
             f"<div class='verdict v-{adv.verdict}' id='verdict' data-verdict='{adv.verdict}'>"
-            f"{esc(adv.text)}</div>"
+            f"{esc(adv_text)}</div>"
             f"<div class='cols'><figure class='fig' style='flex:1 1 700px'>"
             f"<img src='{self.rel('coverage.png')}' alt='coverage curve'>"
             f"<figcaption>Covered {esc(what)}, as a fraction of what all "
@@ -164,7 +181,7 @@ class Page:
             "uncovered). The red line is the chosen k; where the curve flattens, more frames "
             "add little. Coverage reaches 100% once every frame's content is covered.</figcaption>"
             f"</figure><table class='kv' style='margin-top:12px'><tr><th>coverage</th>"
-            "<th>frames needed</th></tr>"
+            f"<th>frames needed ({'view coverage' if view is not None else 'curve'})</th></tr>"
             f"{levels}<tr><th>at chosen k</th><td id='coverage-at-k'>{adv.coverage:.1%}</td>"
             "</tr></table></div>"
         )

@@ -104,6 +104,12 @@ class RunData:
         return None if not curve else np.asarray(curve, dtype=np.float64)
 
     @property
+    def view_curve(self) -> np.ndarray | None:
+        """View coverage after 1, 2, ... greedy picks (:mod:`conmax3d.coverage.views`), or None."""
+        curve = self.selection.get("view_curve")
+        return None if not curve else np.asarray(curve, dtype=np.float64)
+
+    @property
     def conmax3d(self) -> dict[str, np.ndarray] | None:
         """The ConMax3D arrays when the run has all of them, else None."""
         # The method's own file first ("conmax3d-paper" and other variants write theirs).

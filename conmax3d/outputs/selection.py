@@ -24,6 +24,8 @@ class Selection:
         pool: Candidate indices, or None for all.
         timings: Seconds per stage, including opening the source, and ``total``.
         warnings: Messages for the user (source and selector).
+        k_auto: How ``-k auto`` chose k (rule, curve, chosen k), or None.
+        registration: What ``--check-registration`` / ``--ensure-registrable`` found, or None.
     """
 
     frames: FrameSet
@@ -33,6 +35,8 @@ class Selection:
     pool: list[int] | None = None
     timings: dict[str, float] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+    k_auto: dict[str, Any] | None = None
+    registration: dict[str, Any] | None = None
 
     @property
     def indices(self) -> list[int]:

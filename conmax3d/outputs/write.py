@@ -102,6 +102,9 @@ def selection_document(sel: Selection) -> dict[str, Any]:
             "timings": sel.timings,
             "curve": sel.result.curve,
             "objective_unit": sel.result.unit,
+            "view_curve": sel.result.view_curve,
+            "k_auto": sel.k_auto,
+            "registration": sel.registration,
             "artifacts": {method: f"artifacts/{method}.npz"} if sel.result.artifacts else {},
             "warnings": sel.warnings,
         }

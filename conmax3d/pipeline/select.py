@@ -9,11 +9,11 @@ from pathlib import Path
 from typing import Any
 
 from conmax3d.cache import Cache, default_cache_dir
-from conmax3d.errors import InputError, UsageError, check_int
+from conmax3d.errors import InputError, UsageError, check_choice, check_float, check_int
 from conmax3d.outputs.selection import Selection
 from conmax3d.progress import ProgressCallback, no_progress
 from conmax3d.registry import SELECTORS
-from conmax3d.selectors.base import SelectContext, Selector
+from conmax3d.selectors.base import Pick, SelectContext, SelectionResult, Selector
 from conmax3d.sources.base import FrameSet
 
 log = logging.getLogger(__name__)
@@ -23,10 +23,21 @@ log = logging.getLogger(__name__)
 DEFAULT_VIDEO_FRAMES = 300
 
 
+#: ``-k auto`` defaults: the view-coverage target and the bounds of k.
+AUTO_COVERAGE = 0.95
+AUTO_K_MIN = 3
+AUTO_K_MAX = 60
+
+
 def select(
     source: str | os.PathLike[str] | FrameSet,
-    k: int = 10,
+    k: int | str = 10,
     *,
+    coverage: float = AUTO_COVERAGE,
+    k_min: int = AUTO_K_MIN,
+    k_max: int = AUTO_K_MAX,
+    registration: str = "off",
+    margin: int | None = None,
     method: str | Selector = "conmax3d",
     params: dict[str, Any] | None = None,
     seed: int = 0,
@@ -46,8 +57,14 @@ def select(
     Args:
         source: A folder of images, a video file, an LLFF / COLMAP / nerfstudio folder,
             or an already opened :class:`FrameSet`.
-        k: Number of frames to select. More than the frames available selects them all
-            (with a warning).
+        k: Number of frames to select (more than the frames available selects them all,
+            with a warning), or ``"auto"``: the smallest k whose view coverage
+            (:mod:`conmax3d.coverage.views`, or the objective's curve for a selector
+            without one) reaches ``coverage``, within ``[k_min, k_max]``.
+        coverage, k_min, k_max: The ``k="auto"`` rule.
+        registration: ``"off"``, ``"check"`` (sparse SfM on the picks; which would not
+            register) or ``"ensure"`` (bridge those, :mod:`conmax3d.selectors.registration`).
+        margin: ``"ensure"``: frames that may be added beyond k (default ``ceil(k / 4)``).
         method: Registered selector name (``conmax3d.registry.SELECTORS.names()``), or a
             selector instance (``ConMax3D(strata="order")``), which keeps its parameters
             typed end to end.
@@ -73,7 +90,12 @@ def select(
         >>> sel = conmax3d.select("scene/images", k=20)  # doctest: +SKIP
         >>> sel.save("runs/scene")  # doctest: +SKIP
     """
-    k = check_int("k", k, low=1)
+    auto = k == "auto"
+    k_int = check_int("k_max", k_max, low=1) if auto else check_int("k", k, low=1)
+    if auto:
+        k_min = check_int("k_min", k_min, low=1, high=k_int)
+        coverage = check_float("coverage", coverage, low=0.0, high=1.0)
+    registration = check_choice("registration", registration, ("off", "check", "ensure"))
     seed = check_int("seed", seed, low=0)
     from conmax3d.sources import detect_kind, open_source
 
@@ -119,13 +141,15 @@ def select(
     n_pool = len(pool) if pool is not None else len(frames)
     if n_pool == 0:
         raise InputError(f"{frames.root}: no usable frames")
-    if frames.meta.get("skipped") and k > n_pool:
+    if frames.meta.get("skipped") and k_int > n_pool:
         raise InputError(
             f"{frames.root}: only {n_pool} usable frames remain after skipping "
-            f"{len(frames.meta['skipped'])} unreadable ones, fewer than k={k}"
+            f"{len(frames.meta['skipped'])} unreadable ones, fewer than k={k_int}"
         )
-    if k > n_pool:
-        msg = f"k={k} exceeds the {n_pool} frames available: selecting all of them"
+    if auto:  # the bounds of the rule, not a request: no warning when the pool is smaller
+        k_int, k_min = min(k_int, n_pool), min(k_min, n_pool)
+    if k_int > n_pool:
+        msg = f"k={k_int} exceeds the {n_pool} frames available: selecting all of them"
         log.warning(msg)
         warnings.append(msg)
     ctx = SelectContext(
@@ -136,7 +160,11 @@ def select(
         workdir=cache_root / "work",
         executor=executor,
     )
-    result = selector.select(frames, min(k, n_pool), ctx)
+    result = selector.select(frames, min(k_int, n_pool), ctx)
+    k_auto = None
+    if auto:
+        result, k_auto = _auto_k(selector, frames, ctx, result, coverage, k_min, k_int)
+        k_int = k_auto["k"]
     result.params = {**result.params, "seed": seed}
     for w in result.warnings:
         log.warning(w)
@@ -144,12 +172,114 @@ def select(
     if ctx.cache is not None:
         result.stats.setdefault("cache_hits", ctx.cache.hits)
         result.stats.setdefault("cache_misses", ctx.cache.misses)
-    return Selection(
+    sel = Selection(
         frames=frames,
         result=result,
-        k_requested=k,
+        k_requested=k_int,
         seed=seed,
         pool=pool,
         timings=timings,
         warnings=warnings + result.warnings,
+        k_auto=k_auto,
     )
+    if registration != "off":
+        t0 = time.perf_counter()
+        _register(sel, registration, margin, ctx, cache_root)
+        total = sel.timings.pop("total") + time.perf_counter() - t0
+        sel.timings.update(registration=time.perf_counter() - t0, total=total)
+    return sel
+
+
+def _auto_k(
+    selector: Selector,
+    frames: FrameSet,
+    ctx: SelectContext,
+    result: SelectionResult,
+    coverage: float,
+    k_min: int,
+    k_max: int,
+) -> tuple[SelectionResult, dict[str, Any]]:
+    """The ``k="auto"`` rule on a selection made with ``k_max``; reselects with the k chosen."""
+    from conmax3d.coverage.views import smallest_k
+
+    curve, name = result.view_curve, "view"
+    if not curve:
+        curve, name = result.curve, "objective"
+    if not curve:
+        raise UsageError(
+            f"-k auto needs a selector with a coverage curve (conmax3d, pcm); "
+            f"{result.method} has none: give a number"
+        )
+    k, reached = smallest_k(curve, coverage, k_min, k_max)
+    if k != len(result.picks):
+        result = selector.select(frames, k, ctx)  # cached features: only the greedy reruns
+    info = {
+        "rule": f"smallest k whose {name} coverage reaches {coverage:g}, within [{k_min}, {k_max}]",
+        "curve": name,
+        "target": coverage,
+        "k_min": k_min,
+        "k_max": k_max,
+        "k": k,
+        "reached": reached,
+        "values": [float(v) for v in curve[: max(k_max, k)]],
+    }
+    if not reached:
+        result.warnings.append(
+            f"-k auto: {name} coverage {coverage:g} is not reached within k_max={k_max}; "
+            f"using k={k} (raise --k-max or lower --coverage)"
+        )
+    log.info("-k auto: k=%d (%s)", k, info["rule"])
+    return result, info
+
+
+def _register(
+    sel: Selection, mode: str, margin: int | None, ctx: SelectContext, cache_root: Path
+) -> None:
+    """Check (and with ``"ensure"`` repair) that the picks register in one SfM model."""
+    import math
+
+    from conmax3d.selectors.registration import check_registration, ensure_registrable
+
+    names = [r.name for r in sel.frames.records]
+    workdir = (
+        cache_root / "sfm" if ctx.cache is not None or ctx.workdir is None else ctx.workdir / "sfm"
+    )
+    picks = sel.indices
+    if mode == "check":
+        chk = check_registration(sel.frames, picks, workdir, progress=ctx.progress)
+        sel.registration = {"mode": mode, "checks": [chk.to_dict(names)]}
+        final = chk
+    else:
+        m = math.ceil(len(picks) / 4) if margin is None else check_int("margin", margin, low=0)
+        pool = ctx.pool_indices(len(sel.frames))
+        rep = ensure_registrable(sel.frames, picks, pool, workdir, margin=m, progress=ctx.progress)
+        sel.registration = {
+            "mode": mode,
+            "margin": m,
+            "budget": rep.budget,
+            "added": [names[i] for i in rep.added],
+            "swapped": [[names[a], names[b]] for a, b in rep.swapped],
+            "checks": [c.to_dict(names) for c in rep.rounds],
+        }
+        final = rep.final
+        if rep.added or rep.swapped:
+            sel.result.picks = _repaired_picks(sel.result.picks, rep.picks)
+    bad = [names[i] for i in final.unregistered]
+    if bad:
+        msg = (
+            f"{len(bad)} of {len(final.picks)} picks would not register in one SfM model "
+            f"(sparse pycolmap on the picks alone): {', '.join(bad)}"
+        )
+        if mode == "check":
+            msg += "; --ensure-registrable bridges them"
+        log.warning(msg)
+        sel.warnings.append(msg)
+    else:
+        log.info("registration: all %d picks register in one model", len(final.picks))
+
+
+def _repaired_picks(old: list[Pick], indices: list[int]) -> list[Pick]:
+    """The picks for ``indices``: kept ones unchanged, bridges marked ``filled``."""
+    by_index = {p.index: p for p in old}
+    cov = old[-1].coverage if old else 0.0
+    return [by_index.get(i) or Pick(index=i, gain=0.0, coverage=cov, filled=True) for i in indices]

@@ -95,6 +95,9 @@ class SelectionResult:
             pool, when the selector has a coverage objective.
         unit: What the objective counts (``Pick.gain``'s unit: ``"concept-pixels"``,
             ``"3D points"``), or None for a selector without an objective.
+        view_curve: View coverage (:mod:`conmax3d.coverage.views`) after 1, 2, ... greedy
+            picks over the pool, when the selector has frame descriptors: what ``-k auto``
+            and the report's budget advice read, since it does not collapse with the concepts.
         warnings: Messages for the user (also logged).
     """
 
@@ -106,6 +109,7 @@ class SelectionResult:
     artifacts: dict[str, np.ndarray] = field(default_factory=dict)
     curve: list[float] | None = None
     unit: str | None = None
+    view_curve: list[float] | None = None
     warnings: list[str] = field(default_factory=list)
 
     @property

@@ -17,6 +17,8 @@ import numpy as np
 from conmax3d.concepts.cached import cached_concepts
 from conmax3d.concepts.hdbscan import REDUCTIONS
 from conmax3d.coverage.coverage import concept_elements, new_concepts
+from conmax3d.coverage.spread import appearance_descriptors
+from conmax3d.coverage.views import view_curve
 from conmax3d.errors import check_choice, check_float, check_int
 from conmax3d.registry import EMBEDDERS, SEGMENTERS, SELECTORS
 from conmax3d.selectors.base import Pick, SelectContext, SelectionResult
@@ -165,6 +167,10 @@ class ConMax3D:
         result.artifacts = segment_artifacts(table, labels, concepts.reduced, frames)
         result.artifacts["curve_order"] = np.asarray(order, np.int32)
         result.artifacts["curve"] = np.asarray(result.curve or [], np.float64)
+        t0 = time.perf_counter()
+        desc = appearance_descriptors(result.artifacts["thumbs"])
+        result.view_curve = view_curve(desc, ctx.pool_indices(len(frames)))[1]
+        result.timings["view curve"] = time.perf_counter() - t0
         return result
 
 
@@ -271,8 +277,7 @@ def select_by_coverage(
             f"concept coverage was exhausted after {len(order)} frames; "
             f"{len(extra)} more chosen by farthest-point sampling of frame embeddings"
         )
-        log.info(msg)
-        warnings.append(msg)
+        warnings.append(msg)  # logged once, by the pipeline, as a warning
     result = SelectionResult(
         method="conmax3d",
         picks=picks,
