@@ -101,3 +101,17 @@ def test_a_selector_warning_is_logged_once(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.count("concept coverage was exhausted") == 1
     assert "WARNING: concept coverage was exhausted" in err
+
+
+def test_a_terminal_gets_one_bar_per_stage(capsys):
+    from conmax3d.cli import _Bars
+
+    bars = _Bars(enabled=True)
+    bars.lines = None  # what a terminal gets (pytest's stderr is not one)
+    for done in range(4):
+        bars("segment", done, 3)
+        bars("embed", done, 3)
+        assert len(bars.bars) <= 2  # one open bar per stage, never a second one
+    assert bars.bars == {}  # each closed when its stage ended
+    err = capsys.readouterr().err
+    assert err.count(" segment:") >= 1 and err.count("   embed:") >= 1
