@@ -112,6 +112,10 @@ def test_same_demo_selection_json(expected: dict[str, Any], cache: Path, tmp_pat
     doc = demo_document(tmp_path, cache)
     # Added by issue 15 (the report reads it instead of testing the method's name).
     assert doc.pop("objective_unit") == "concept-pixels"
+    # Added by issue 13: null unless -k auto / a registration check ran; the demo's 24
+    # frames all look alike at the view-coverage similarity, so one frame covers them.
+    assert (doc.pop("k_auto"), doc.pop("registration")) == (None, None)
+    assert doc.pop("view_curve") == [1.0]
     assert doc == expected["demo_selection"]
 
 
