@@ -160,9 +160,9 @@ def test_export_option_picks_the_formats(shared_data, tmp_path):
         sel.save(tmp_path / "e", export="llff", sfm=True)
     assert not any((tmp_path / n).exists() for n in "abe")
     beer = shared_data / "handheld_yhuoyuh" / "beer"
-    out = _random(beer, 3, tmp_path).save(tmp_path / "c", export="colmap")
+    out = _random(beer, 3, tmp_path).save(tmp_path / "beer_colmap", export="colmap")
     assert (out / "sparse" / "0" / "images.bin").is_file()
-    out = _random(beer, 3, tmp_path).save(tmp_path / "d", export="all")
+    out = _random(beer, 3, tmp_path).save(tmp_path / "beer_all", export="all")
     assert (out / "sparse" / "0").is_dir()
 
 
