@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -534,6 +535,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("conmax3d: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # The reader went away (`conmax3d list | head`): stop quietly, as Unix tools do;
+        # stdout is pointed at devnull so that the interpreter's final flush cannot fail.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
     except Exception as exc:  # a bug, or an environment problem: still one line by default
         if a.debug:
             raise

@@ -125,3 +125,17 @@ def test_a_terminal_gets_one_bar_per_stage(capsys):
     assert bars.bars == {}  # each closed when its stage ended
     err = capsys.readouterr().err
     assert err.count(" segment:") >= 1 and err.count("   embed:") >= 1
+
+
+def test_a_closed_pipe_ends_quietly():
+    import subprocess
+    import sys
+
+    proc = subprocess.run(
+        f"{sys.executable} -m conmax3d list --params conmax3d | head -n 1",
+        shell=True,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.stdout.strip() and "BrokenPipe" not in proc.stderr and "error" not in proc.stderr
