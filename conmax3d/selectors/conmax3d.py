@@ -16,7 +16,9 @@ import numpy as np
 
 from conmax3d.concepts.cached import cached_concepts
 from conmax3d.concepts.hdbscan import REDUCTIONS
+from conmax3d.coverage.artifacts import segment_artifacts
 from conmax3d.coverage.coverage import concept_elements, new_concepts
+from conmax3d.coverage.objective import Term, combine_terms, concept_terms, term_gains
 from conmax3d.coverage.spread import appearance_descriptors
 from conmax3d.coverage.views import view_curve
 from conmax3d.errors import check_choice, check_float, check_int
@@ -31,16 +33,6 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 OUTLIER_RULES = ("discard", "singleton")
-
-
-@dataclass
-class Term:
-    """One named coverage term of the objective, its element weights already scaled."""
-
-    name: str
-    items: list[np.ndarray]
-    n_elements: int
-    weights: np.ndarray
 
 
 @dataclass
@@ -289,8 +281,8 @@ def select_by_coverage(
     terms: list[Term] = []
     objective, n_obj, weights = items, n_el, None
     if weighted and pool:
-        terms = _terms(table, items, n_el, pool_total, spread=spread, sharpness=sharpness)
-        objective, n_obj, weights = _combine([*terms, *added])
+        terms = concept_terms(table, items, n_el, pool_total, spread=spread, sharpness=sharpness)
+        objective, n_obj, weights = combine_terms([*terms, *added])
         terms = [*terms, *added]
     # With a budget of 1, only the first end is forced; the greedy order goes on from it.
     seeds = list(dict.fromkeys([pool[0], pool[-1]]))[:k] if first == "ends" and pool else []
@@ -348,89 +340,6 @@ def select_by_coverage(
         stats={"coverage": picks[-1].coverage if picks else 0.0},
     )
     return result, order
-
-
-def term_gains(terms: list[Term], order: list[int]) -> list[dict[str, float]]:
-    """Each pick's weighted gain in every term, in pick order (what each term gave it)."""
-    covered = [np.zeros(t.n_elements, dtype=bool) for t in terms]
-    out = []
-    for i in order:
-        row = {}
-        for t, cov in zip(terms, covered, strict=True):
-            a = t.items[i]
-            row[t.name] = float(t.weights[a[~cov[a]]].sum())
-            cov[a] = True
-        out.append(row)
-    return out
-
-
-def _terms(
-    table: SegmentTable,
-    items: list[np.ndarray],
-    n_el: int,
-    pool_total: float,
-    *,
-    spread: float,
-    sharpness: float,
-) -> list[Term]:
-    """Concept coverage and the weighted concept levers, each normalised to 1 (times its
-    weight) for the whole frame set."""
-    n_pix = int(np.prod(table.bitmaps.shape[1:]))
-    terms = [Term("concepts", items, n_el, np.full(n_el, 1.0 / max(pool_total, 1.0)))]
-    if sharpness > 0:
-        from conmax3d.coverage.quality import (
-            SHARPNESS_QUANTILES,
-            local_sharpness,
-            quality_elements,
-            sharpness_levels,
-        )
-
-        n_lv = len(SHARPNESS_QUANTILES)
-        levels = sharpness_levels(local_sharpness(table.thumbs))
-        q_items, n_q = quality_elements(items, n_el, n_pix, levels, n_lv)
-        w = np.full(n_q, sharpness / max(pool_total * n_lv, 1.0))
-        terms.append(Term("concept-sharpness", q_items, n_q, w))
-    if spread > 0:
-        from conmax3d.coverage.spread import appearance_descriptors, representation_elements
-
-        rep, n_rep = representation_elements(appearance_descriptors(table.thumbs))
-        terms.append(Term("appearance-spread", rep, n_rep, np.full(n_rep, spread / n_rep)))
-    return terms
-
-
-def _combine(terms: list[Term]) -> tuple[list[np.ndarray], int, np.ndarray]:
-    """The terms as one weighted coverage instance (disjoint element ranges).
-
-    The sum of coverage functions is a coverage function, so the greedy guarantee holds.
-    """
-    sizes = [t.n_elements for t in terms]
-    offsets = np.cumsum([0, *sizes[:-1]])
-    n = len(terms[0].items)
-    combined = [
-        np.concatenate([t.items[i] + off for t, off in zip(terms, offsets, strict=True)])
-        for i in range(n)
-    ]
-    return combined, int(sum(sizes)), np.concatenate([t.weights for t in terms])
-
-
-def segment_artifacts(
-    table: SegmentTable, labels: np.ndarray, reduced: np.ndarray, frames: FrameSet
-) -> dict[str, np.ndarray]:
-    """The arrays the report reads (docs/selection-schema.md, artifacts/conmax3d.npz)."""
-    hw = table.bitmaps.shape[1:]
-    flat = table.bitmaps.reshape(len(table), -1)
-    return {
-        "frame_hw": np.array([frames.height, frames.width], np.int32),
-        "bitmap_hw": np.array(hw, np.int32),
-        "seg_frame": table.frame.astype(np.int32),
-        "seg_label": labels.astype(np.int32),
-        "seg_area": table.area.astype(np.int32),
-        "seg_bbox": table.bbox.astype(np.int32),
-        "seg_bitmap": np.packbits(flat, axis=1),
-        "embeddings": table.embeddings.astype(np.float16),
-        "reduced": reduced.astype(np.float32),
-        "thumbs": table.thumbs,
-    }
 
 
 @SELECTORS.register("conmax3d-paper")

@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from conmax3d.coverage.objective import Term
 from conmax3d.coverage.spread import appearance_descriptors
 from conmax3d.coverage.viewpoint import (
     appearance_distances,
@@ -41,7 +42,7 @@ from conmax3d.features.frame_quality import measure_frames, relative_quality
 from conmax3d.features.motion import step_motion
 from conmax3d.registry import SELECTORS
 from conmax3d.selectors.base import SelectContext
-from conmax3d.selectors.conmax3d import ConMax3D, ExtraTerms, Term
+from conmax3d.selectors.conmax3d import ConMax3D, ExtraTerms
 from conmax3d.selectors.motion import motion_segments
 
 if TYPE_CHECKING:
