@@ -15,7 +15,7 @@ the LLFF scenes ship it without ``images.bin``, which ``pycolmap.Reconstruction`
 from __future__ import annotations
 
 import logging
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -69,18 +69,45 @@ def points_in_view(
     Returns:
         ``(n,)`` fractions in ``[0, 1]``.
     """
+    return np.array([seen.sum() / max(len(points), 1) for seen in _seen(points, c2w, K, size)])
+
+
+def points_seen_by_any(
+    points: np.ndarray, c2w: np.ndarray, K: np.ndarray, size: tuple[int, int]
+) -> float:
+    """Fraction of ``points`` that at least one of the cameras sees.
+
+    Args:
+        points: ``(P, 3)`` world points.
+        c2w: ``(n, 4, 4)`` OpenCV camera-to-world.
+        K: ``(n, 3, 3)`` intrinsics at ``size``.
+        size: ``(W, H)``.
+
+    Returns:
+        The fraction in ``[0, 1]`` (0 for no points).
+    """
+    union = np.zeros(len(points), dtype=bool)
+    for seen in _seen(points, c2w, K, size):
+        union |= seen
+    return float(union.sum() / max(len(points), 1))
+
+
+def _seen(
+    points: np.ndarray, c2w: np.ndarray, K: np.ndarray, size: tuple[int, int]
+) -> Iterator[np.ndarray]:
+    """Per camera, the ``(P,)`` mask of the points it sees."""
     w, h = size
-    out = np.zeros(len(c2w))
     for i in range(len(c2w)):
         w2c = np.linalg.inv(c2w[i])
         cam = points @ w2c[:3, :3].T + w2c[:3, 3]
         z = cam[:, 2]
-        front = z > 1e-9
+        seen = np.zeros(len(points), dtype=bool)
+        front = np.flatnonzero(z > 1e-9)
         uv = cam[front] @ K[i].T
         uv = uv[:, :2] / uv[:, 2:3]
         inside = (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
-        out[i] = inside.sum() / max(len(points), 1)
-    return out
+        seen[front[inside]] = True
+        yield seen
 
 
 def _load_resized(frames: FrameSet, indices: Sequence[int], size: tuple[int, int]) -> np.ndarray:
@@ -118,8 +145,9 @@ def build_bench_scene(
         test: Indices of the test views.
         long_side: Training resolution's long side (None: the frames' working size).
         points: One of :data:`POINT_MODES`.
-        min_in_view: "auto" uses the COLMAP points when the median training camera sees at
-            least this fraction of them.
+        min_in_view: "auto" uses the COLMAP points when at least this fraction of them is
+            seen by some training camera (a walk-around's median camera sees only its side
+            of the scene; points in another world frame are seen by none).
         max_points: Keep at most this many points (a seeded random subset); None: all.
         seed: Seed of that subset.
 
@@ -238,11 +266,15 @@ def _colmap_points(
     xyz, rgb, _ = read_points3d_bin(path)
     if len(xyz) == 0:
         return None, None, {"points_reason": "points3D.bin holds no points"}
-    frac = float(np.median(points_in_view(xyz, c2w, K, size)))
-    why: dict[str, Any] = {"points_in_view": frac, "points_file": str(path)}
+    frac = points_seen_by_any(xyz, c2w, K, size)
+    why: dict[str, Any] = {
+        "points_in_view": frac,
+        "points_in_median_view": float(np.median(points_in_view(xyz, c2w, K, size))),
+        "points_file": str(path),
+    }
     if frac < min_in_view:
         why["points_reason"] = (
-            f"only {frac:.0%} of the COLMAP points project into the median training camera "
+            f"only {frac:.0%} of the COLMAP points project into any training camera "
             "(different world frame?)"
         )
         log.warning("%s: %s; using random initialisation", frames.root, why["points_reason"])

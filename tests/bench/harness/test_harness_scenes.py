@@ -10,7 +10,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conmax3d.bench.harness.scenes import build_bench_scene, points_in_view, read_points3d_bin
+from conmax3d.bench.harness.scenes import (
+    build_bench_scene,
+    points_in_view,
+    points_seen_by_any,
+    read_points3d_bin,
+)
 from conmax3d.errors import InputError
 from conmax3d.sources.base import Cameras, FrameSet
 
@@ -71,6 +76,34 @@ def test_points_in_view_exact() -> None:
     c2w = np.eye(4)[None]
     pts = np.array([[0, 0, 1.0], [0, 0, -1.0], [10, 0, 1.0], [0.2, 0.2, 2.0]])
     assert points_in_view(pts, c2w, K, (10, 10))[0] == pytest.approx(0.5)
+
+
+def _look_at_origin(angle: float) -> np.ndarray:
+    """OpenCV camera-to-world on a unit-radius ring, looking at the origin."""
+    c = np.array([np.cos(angle), np.sin(angle), 0.0])
+    z = -c
+    x = np.cross([0.0, 0.0, 1.0], z)
+    y = np.cross(z, x)
+    m = np.eye(4)
+    m[:3, :3] = np.c_[x, y, z]
+    m[:3, 3] = c
+    return m
+
+
+def test_walk_around_points_are_seen_by_some_camera() -> None:
+    # Six inward-looking cameras on a unit ring inside a ring of background points (the
+    # room around a walk-around's object): each camera sees only the far side, about a
+    # third, yet every point is seen by some camera; shifted far overhead, by none.
+    angles = np.linspace(0, 2 * np.pi, 6, endpoint=False)
+    c2w = np.stack([_look_at_origin(a) for a in angles])
+    K = np.repeat(np.array([[[5.0, 0, 5], [0, 5.0, 5], [0, 0, 1]]]), 6, axis=0)
+    t = np.linspace(0, 2 * np.pi, 72, endpoint=False)
+    ring = np.c_[np.cos(t), np.sin(t), np.zeros_like(t)] * 5.0
+    per_camera = points_in_view(ring, c2w, K, (10, 10))
+    assert np.all(per_camera < 0.5)
+    assert points_seen_by_any(ring, c2w, K, (10, 10)) == pytest.approx(1.0)
+    assert points_seen_by_any(ring + np.array([0.0, 0.0, 1e4]), c2w, K, (10, 10)) == 0.0
+    assert points_seen_by_any(np.zeros((0, 3)), c2w, K, (10, 10)) == 0.0
 
 
 @pytest.fixture(scope="module")
