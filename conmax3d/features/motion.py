@@ -14,8 +14,10 @@ moving object or on flat texture). Displacements are in units of the thumbnail's
 
 :func:`cumulative_motion` turns the steps into a coordinate along the capture (0 at the
 first frame): the distance ``|m[i] - m[j]|`` is a viewpoint distance that grows with the
-camera motion between two frames of a sequence, stays flat across a pause, and needs no
-poses.
+camera motion between two frames of a sequence, stays flat across a still pause, and needs
+no poses. :func:`keyframe_motion` measures each frame against a reference frame instead
+of its predecessor, so that a pause with jitter (or a held stretch played over and over)
+does not add up either.
 """
 
 from __future__ import annotations
@@ -102,6 +104,27 @@ def phase_shifts(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return _peak_offsets(np.fft.irfft2(cross, s=(h, w)))
 
 
+def _local_motion(a: np.ndarray, b: np.ndarray, glob: np.ndarray, grid: int) -> np.ndarray:
+    """``(m, 2)`` per-cell ``(dy, dx)`` of ``a -> b`` around the global shift ``glob``."""
+    h, w = a.shape
+    gy, gx = (round(float(v)) for v in glob)
+    ch, cw = h // grid, w // grid
+    cells_a, cells_b, base = [], [], []
+    if grid > 1:  # one cell: the whole frame, already correlated globally
+        for r in range(grid):
+            for c in range(grid):
+                y0, x0 = r * ch, c * cw
+                ya, xa = y0 - gy, x0 - gx  # where this cell's content was in frame a
+                if not (0 <= ya <= h - ch and 0 <= xa <= w - cw):
+                    continue
+                cells_a.append(a[ya : ya + ch, xa : xa + cw])
+                cells_b.append(b[y0 : y0 + ch, x0 : x0 + cw])
+                base.append((y0 - ya, x0 - xa))
+    if not cells_a:  # grid 1, or the global shift moved every cell out of the frame
+        return np.asarray(glob, dtype=np.float64)[None]
+    return np.asarray(base, dtype=np.float64) + phase_shifts(np.stack(cells_a), np.stack(cells_b))
+
+
 def step_motion(thumbs: np.ndarray | list[np.ndarray], grid: int = 3) -> ImageMotion:
     """Displacement of every consecutive step of a sequence of grey thumbnails.
 
@@ -112,40 +135,64 @@ def step_motion(thumbs: np.ndarray | list[np.ndarray], grid: int = 3) -> ImageMo
     Returns:
         The ``N - 1`` steps (none when ``N < 2``).
     """
-    t = np.asarray(thumbs, dtype=np.float64)
-    if t.ndim != 3:
-        raise ValueError("expected grey thumbnails of shape (N, h, w)")
+    t = _as_thumbs(thumbs)
     n, h, w = t.shape
     if n < 2:
         return ImageMotion(np.zeros((0, 2)), np.zeros(0))
     glob = phase_shifts(t[:-1], t[1:])  # (N-1, 2) dy, dx
     vectors = np.empty((n - 1, 2))
     magnitude = np.empty(n - 1)
-    ch, cw = h // grid, w // grid
     for i in range(n - 1):
-        gy, gx = (round(float(v)) for v in glob[i])
-        cells_a, cells_b, base = [], [], []
-        for r in range(grid):
-            for c in range(grid):
-                y0, x0 = r * ch, c * cw
-                ya, xa = y0 - gy, x0 - gx  # where this cell's content was in frame i
-                if grid == 1:  # one cell: the whole frame, already correlated globally
-                    continue
-                if not (0 <= ya <= h - ch and 0 <= xa <= w - cw):
-                    continue
-                cells_a.append(t[i, ya : ya + ch, xa : xa + cw])
-                cells_b.append(t[i + 1, y0 : y0 + ch, x0 : x0 + cw])
-                base.append((y0 - ya, x0 - xa))
-        if not cells_a:  # grid 1, or the global shift moved every cell out of the frame
-            local = glob[i][None]
-        else:
-            local = np.asarray(base, dtype=np.float64) + phase_shifts(
-                np.stack(cells_a), np.stack(cells_b)
-            )
+        local = _local_motion(t[i], t[i + 1], glob[i], grid)
         vectors[i] = np.median(local[:, ::-1], axis=0)  # (dx, dy)
         magnitude[i] = np.median(np.hypot(local[:, 0], local[:, 1]))
     scale = float(max(h, w))
     return ImageMotion(vectors / scale, magnitude / scale)
+
+
+def pair_motion(a: np.ndarray, b: np.ndarray, grid: int = 3) -> float:
+    """Median cell displacement of ``a -> b`` (two grey thumbnails), in long sides."""
+    t = _as_thumbs([a, b])
+    local = _local_motion(t[0], t[1], phase_shifts(t[0], t[1]), grid)
+    return float(np.median(np.hypot(local[:, 0], local[:, 1]))) / float(max(t.shape[1:]))
+
+
+def keyframe_motion(
+    thumbs: np.ndarray | list[np.ndarray], *, reset: float = 0.05, grid: int = 3
+) -> np.ndarray:
+    """``(N,)`` motion coordinate measured as displacement from a moving reference frame.
+
+    Each frame's displacement is measured from the last reference frame, not from its
+    predecessor; the reference moves on once the displacement reaches ``reset``, and the
+    coordinate is the reference's coordinate plus that displacement, never decreasing. A
+    camera that stops and jitters, or frames that cycle through a held stretch, stay
+    within ``reset`` of the reference and add at most that much, where a running sum of
+    steps (:func:`cumulative_motion`) adds every back-and-forth step.
+
+    Args:
+        thumbs: ``(N, h, w)`` grey thumbnails in capture order.
+        reset: Displacement (thumbnail long sides) after which the reference moves on.
+        grid: Cells per side of the local estimate.
+
+    Returns:
+        The non-decreasing coordinate, 0 at the first frame.
+    """
+    t = _as_thumbs(thumbs)
+    m = np.zeros(len(t))
+    ref, base = 0, 0.0
+    for i in range(1, len(t)):
+        d = pair_motion(t[ref], t[i], grid)
+        m[i] = max(m[i - 1], base + d)
+        if d >= reset:
+            ref, base = i, m[i]
+    return m
+
+
+def _as_thumbs(thumbs: np.ndarray | list[np.ndarray]) -> np.ndarray:
+    t = np.asarray(thumbs, dtype=np.float64)
+    if t.ndim != 3:
+        raise ValueError("expected grey thumbnails of shape (N, h, w)")
+    return t
 
 
 def cumulative_motion(magnitude: np.ndarray) -> np.ndarray:

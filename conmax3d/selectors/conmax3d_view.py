@@ -39,7 +39,7 @@ from conmax3d.coverage.viewpoint import (
 )
 from conmax3d.errors import check_choice, check_float, check_int
 from conmax3d.features.frame_quality import measure_frames, relative_quality
-from conmax3d.features.motion import step_motion
+from conmax3d.features.motion import keyframe_motion, step_motion
 from conmax3d.registry import SELECTORS
 from conmax3d.selectors.base import SelectContext
 from conmax3d.selectors.conmax3d import ConMax3D, ExtraTerms
@@ -50,6 +50,7 @@ if TYPE_CHECKING:
 
 ORDERS = ("auto", "capture", "none")
 SPACINGS = ("segments", "free")
+MOTIONS = ("keyframe", "steps")
 
 #: A set is in capture order when consecutive frames are this much closer than any two.
 ORDER_RATIO = 0.8
@@ -93,6 +94,11 @@ class ConMax3DView(ConMax3D):
         concept_cap: Largest HDBSCAN ``min_cluster_size`` (ignored when
             ``min_cluster_size`` is set).
         thumb_side: Long side of the grey thumbnails the motion is estimated on.
+        motion: In capture order, how the motion coordinate is measured: ``"keyframe"``,
+            each frame's displacement from a moving reference frame
+            (:func:`conmax3d.features.motion.keyframe_motion`; a jittering or cycling pause
+            adds nothing); ``"steps"``, the running sum of frame-to-frame steps (the
+            variant benchmarked before, which a cycling pause inflates).
         spacing: ``"segments"``: in capture order, at most one pick in each of ``k``
             equal-motion segments (:func:`conmax3d.selectors.motion.motion_segments`; a
             partition matroid, so a still pause, which adds no motion, lies in one segment), the
@@ -107,6 +113,7 @@ class ConMax3DView(ConMax3D):
     concept_cap: int = 16
     thumb_side: int = 128
     spacing: str = "segments"
+    motion: str = "keyframe"
     name: str = field(default="conmax3d-view", init=False)
 
     def __post_init__(self) -> None:
@@ -117,6 +124,7 @@ class ConMax3DView(ConMax3D):
         check_int("concept_cap", self.concept_cap, low=2)
         check_int("thumb_side", self.thumb_side, low=16)
         check_choice("spacing", self.spacing, SPACINGS)
+        check_choice("motion", self.motion, MOTIONS)
 
     def concept_min_cluster_size(self, n_frames: int) -> int | None:
         if self.min_cluster_size is not None:
@@ -129,7 +137,9 @@ class ConMax3DView(ConMax3D):
         pool = ctx.pool_indices(n)
         m = measure_frames(frames, pool, thumb_side=self.thumb_side, progress=ctx.progress)
         t1 = time.perf_counter()
-        geo = viewpoint_geometry(m.thumbs, order=self.order, duplicate=self.duplicate)
+        geo = viewpoint_geometry(
+            m.thumbs, order=self.order, duplicate=self.duplicate, motion=self.motion
+        )
         quality = None
         levels = np.zeros(len(pool), np.int64)
         if self.quality and len(pool):
@@ -150,7 +160,7 @@ class ConMax3DView(ConMax3D):
         groups = -1 - np.arange(n)  # frames outside the pool: a group each
         groups[pool] = local_groups
         stats: dict[str, Any] = {
-            "viewpoint_distance": "cumulative image motion" if ordered else "appearance",
+            "viewpoint_distance": (f"{self.motion} image motion" if ordered else "appearance"),
             "n_duplicate_groups": len(np.unique(local_groups)),
         }
         if quality is not None:
@@ -183,19 +193,25 @@ class ViewGeometry:
     weights: np.ndarray
 
 
-def viewpoint_geometry(thumbs: np.ndarray, *, order: str, duplicate: float) -> ViewGeometry:
+def viewpoint_geometry(
+    thumbs: np.ndarray, *, order: str, duplicate: float, motion: str = "keyframe"
+) -> ViewGeometry:
     """Distances, order, near-duplicate groups and frame weights of grey thumbnails.
 
     Args:
         thumbs: ``(n, h, w)`` grey thumbnails in input order.
         order: ``"auto"``, ``"capture"`` or ``"none"`` (see :class:`ConMax3DView`).
         duplicate: Near-duplicate threshold, a fraction of the median step (0: none).
+        motion: ``"keyframe"`` or ``"steps"`` (see :class:`ConMax3DView`).
     """
     n = len(thumbs)
     desc = appearance_descriptors(np.repeat(np.asarray(thumbs)[..., None], 3, axis=3))
     ordered = order == "capture" or (order == "auto" and is_ordered(desc))
     if ordered:
-        dist = motion_distances(step_motion(thumbs).cumulative)
+        coordinate = (
+            keyframe_motion(thumbs) if motion == "keyframe" else step_motion(thumbs).cumulative
+        )
+        dist = motion_distances(coordinate)
         steps = np.diag(dist, 1)
     else:
         dist = appearance_distances(desc)

@@ -16,11 +16,12 @@ from conmax3d.selectors.conmax3d_view import (
 
 
 def _walk(n: int, seed: int = 0, pause: int = 0) -> np.ndarray:
-    """Grey crops of a smooth random texture, the window moving 2 px a frame (a pan)."""
+    """Grey crops of a random texture, the window moving 2 px a frame (a pan)."""
     from scipy import ndimage
 
     rng = np.random.default_rng(seed)
-    tex = ndimage.gaussian_filter(rng.random((48, 48 + 2 * n + 8)), 5.0)
+    # Fine texture: at sigma 5 phase correlation read 2 px steps as 0.07 px.
+    tex = ndimage.gaussian_filter(rng.random((48, 48 + 2 * n + 8)), 2.0)
     crops = [tex[:, 2 * i : 2 * i + 48] for i in range(n)]
     if pause:
         crops = crops[: n // 2] + [crops[n // 2]] * pause + crops[n // 2 :]

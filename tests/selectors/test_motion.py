@@ -13,6 +13,8 @@ from conmax3d.features.motion import (
     cumulative_motion,
     frame_motion_vectors,
     grey_thumbnail,
+    keyframe_motion,
+    pair_motion,
     phase_shifts,
     step_motion,
 )
@@ -74,6 +76,31 @@ def test_step_motion_sees_rotation_the_global_shift_misses() -> None:
     # the median cell displacement is a few pixels, as is the global one, but non-zero.
     assert local.magnitude[0] > 0.01
     assert glob.magnitude[0] >= 0
+
+
+def test_keyframe_motion_follows_a_steady_pan() -> None:
+    # 4 px a frame on a 128 px thumbnail (0.031): the reference moves on every second
+    # frame (8 px = 0.0625 >= reset 0.05), and the coordinate is the pan's distance.
+    tex = texture(4)
+    thumbs = np.stack([view(tex, 0, 4 * i) for i in range(6)])
+    m = keyframe_motion(thumbs, reset=0.05)
+    assert m * 128 == pytest.approx(4.0 * np.arange(6), abs=0.05)
+    assert pair_motion(thumbs[0], thumbs[3]) * 128 == pytest.approx(12.0, abs=0.05)
+
+
+def test_keyframe_motion_does_not_add_up_a_cycling_pause() -> None:
+    # A held stretch of three frames played ten times over (the bench's pause variant),
+    # then the pan goes on: the running sum of steps adds 8 px per cycle, the keyframe
+    # coordinate only the stretch's own extent.
+    tex = texture(5)
+    shifts = [0, 2, 4] * 10 + [8, 12]
+    thumbs = np.stack([view(tex, 0, s) for s in shifts])
+    steps = step_motion(thumbs).cumulative * 128
+    keyed = keyframe_motion(thumbs, reset=0.05) * 128
+    assert steps[-1] == pytest.approx(4 + 9 * 8 + 4 + 4, abs=0.5)
+    assert keyed[-1] == pytest.approx(12.0, abs=0.5)
+    assert np.all(np.diff(keyed) >= 0)
+    assert keyframe_motion(thumbs[:1]) == pytest.approx([0.0])
 
 
 def test_cumulative_and_frame_vectors_exact() -> None:
