@@ -339,6 +339,8 @@ def cmd_select(a: argparse.Namespace) -> int:
         margin=a.margin,
         progress=bars,
         executor=_executor(a),
+        export=a.export,
+        sfm=a.sfm,
     )
     # The report is written into the temporary output, so an interrupt leaves no half output.
     finish = _report_into if a.report else None

@@ -25,6 +25,7 @@ from conmax3d.errors import InputError
 
 if TYPE_CHECKING:
     from conmax3d.outputs.selection import Selection
+    from conmax3d.sources.base import FrameSet
 
 SCHEMA_VERSION = 1
 
@@ -137,16 +138,19 @@ def is_output_entry(name: str) -> bool:
     return name in OUTPUT_ENTRIES or re.fullmatch(r"images_\d+", name) is not None
 
 
-def export_formats(sel: Selection, export: str | None, sfm: bool) -> list[str]:
+def export_formats(frames: FrameSet, export: str | None, sfm: bool) -> list[str]:
     """The formats to write: ``export`` (one of EXPORT_FORMATS or "all") resolved against
-    what the input can be exported as; None and "all": every one it can.
+    what the input ``frames`` can be exported as; None and "all": every one it can.
+
+    It depends only on the opened input, so :func:`conmax3d.pipeline.select` calls it
+    before any selection work, and :func:`write_selection` again before writing.
 
     Raises:
         InputError: A format the input cannot be exported as.
     """
     from conmax3d.sources.base import EXPORT_FORMATS
 
-    have = [f for f in EXPORT_FORMATS if f in sel.frames.exporters or (f == "colmap" and sfm)]
+    have = [f for f in EXPORT_FORMATS if f in frames.exporters or (f == "colmap" and sfm)]
     if sfm and export not in (None, "all", "colmap"):
         raise InputError(f"--sfm writes sparse/0, which --export {export} leaves out")
     if export is None or export == "all":
@@ -156,7 +160,7 @@ def export_formats(sel: Selection, export: str | None, sfm: bool) -> list[str]:
     if export not in have:
         hint = " (add --sfm to build a COLMAP model of the picks)" if export == "colmap" else ""
         raise InputError(
-            f"this {sel.frames.kind} input cannot be exported as {export}{hint}; it can be "
+            f"this {frames.kind} input cannot be exported as {export}{hint}; it can be "
             f"exported as {', '.join(have) or 'images and image_list.txt only'}"
         )
     return [export]
@@ -289,7 +293,7 @@ def write_selection(
             is, contains or lies inside the input, or cannot be written.
     """
     _check_destination(out, sel, overwrite)
-    formats = export_formats(sel, export, sfm)
+    formats = export_formats(sel.frames, export, sfm)
     dest = out.resolve()
     try:
         tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}.", suffix=".tmp", dir=dest.parent))

@@ -11,6 +11,7 @@ from typing import Any
 from conmax3d.cache import Cache, default_cache_dir
 from conmax3d.errors import InputError, UsageError, check_choice, check_float, check_int
 from conmax3d.outputs.selection import Selection
+from conmax3d.outputs.write import export_formats
 from conmax3d.progress import ProgressCallback, no_progress
 from conmax3d.registry import SELECTORS
 from conmax3d.selectors.base import Pick, SelectContext, SelectionResult, Selector
@@ -51,6 +52,8 @@ def select(
     max_frames: int | None = None,
     progress: ProgressCallback = no_progress,
     executor: Any = None,
+    export: str | None = None,
+    sfm: bool = False,
 ) -> Selection:
     """Select ``k`` frames of a video, image folder or scene for 3D reconstruction.
 
@@ -81,6 +84,9 @@ def select(
         executor: Where per-frame work runs: an executor (:mod:`conmax3d.parallel`), a
             registered name (``"local"``, ``"ray"``), or None for ``local`` with one
             worker per core. The picks do not depend on it.
+        export, sfm: What the selection will be saved with (``Selection.save``): checked
+            against what the input can be exported as as soon as it is open, so that a
+            format it cannot give is refused before any selection work, not after it.
 
     Returns:
         The :class:`Selection`; call ``.save(out_dir)`` to write it.
@@ -136,6 +142,7 @@ def select(
                 progress=progress,
             )
     t_open = time.perf_counter() - t_start
+    export_formats(frames, export, sfm)
     skipped = frames.meta.get("skipped") or []
     warnings = (
         [f"skipped frames that are missing or unreadable: {', '.join(skipped)}"] if skipped else []
