@@ -123,6 +123,7 @@ OUTPUT_ENTRIES: frozenset[str] = frozenset(
         "image_list.txt",
         "poses_bounds.npy",
         "transforms.json",
+        "sparse_pc.ply",
         "sparse",
         "eval",
         "artifacts",

@@ -29,7 +29,7 @@ import numpy as np
 from conmax3d.errors import InputError
 from conmax3d.progress import ProgressCallback
 from conmax3d.registry import SOURCES
-from conmax3d.sources.base import Cameras, FrameRecord, FrameSet
+from conmax3d.sources.base import Cameras, Exporter, FrameRecord, FrameSet
 from conmax3d.sources.imageio import read_rgb
 from conmax3d.sources.images import check_long_side, scan_images
 from conmax3d.sources.scene import (
@@ -164,21 +164,41 @@ def _match(files: list[Path], folder: Path, model_names: list[str]) -> dict[int,
     return out
 
 
-def _near_far(rec: Any, images: list[Any], c2w: np.ndarray) -> np.ndarray | None:
-    """Per-image depth bounds of the points each image observes (0.1 / 99.9 percentiles,
-    as LLFF computes them); None when some image observes no point."""
+def point_depth_bounds(rec: Any, images: list[Any], c2w: np.ndarray) -> np.ndarray:
+    """``(n, 2)`` depth bounds of the points each image observes: the 0.1 and 99.9
+    percentiles of their depths along its optical axis, each point counted once, as LLFF's
+    ``imgs2poses`` computes them (``c2w``: the images' OpenCV camera-to-world); a row is
+    NaN when the image observes no point in front of it."""
     xyz = {pid: pt.xyz for pid, pt in rec.points3D.items()}
-    out = np.zeros((len(images), 2))
+    out = np.full((len(images), 2), np.nan)
     for i, im in enumerate(images):
-        pts = [xyz[q.point3D_id] for q in im.points2D if q.has_point3D() and q.point3D_id in xyz]
-        if not pts:
-            return None
-        cam = (np.asarray(pts) - c2w[i, :3, 3]) @ c2w[i, :3, :3]
-        depth = cam[:, 2][cam[:, 2] > 0]
-        if depth.size == 0:
-            return None
-        out[i] = np.percentile(depth, [0.1, 99.9])
+        ids = {q.point3D_id for q in im.points2D if q.has_point3D()} & xyz.keys()
+        if not ids:
+            continue
+        depth = (np.asarray([xyz[q] for q in ids]) - c2w[i, :3, 3]) @ c2w[i, :3, 2]
+        depth = depth[depth > 0]
+        if depth.size:
+            out[i] = np.percentile(depth, [0.1, 99.9])
     return out
+
+
+def image_c2w(im: Any) -> np.ndarray:
+    """A pycolmap image's ``(4, 4)`` camera-to-world, OpenCV axes."""
+    w2c = np.eye(4)
+    pose = im.cam_from_world  # a method in pycolmap >= 3.12, a property before
+    w2c[:3, :] = (pose() if callable(pose) else pose).matrix()
+    return np.asarray(np.linalg.inv(w2c))
+
+
+def model_image_names(frames: FrameSet, indices: Sequence[int], rec: Any) -> dict[int, str]:
+    """Frame index -> the name of its image in the model ``rec``, for the frames of
+    ``indices`` that have one (matched as :func:`open_colmap` matches them)."""
+    files = [frames.records[i].source_path for i in indices]
+    if not files:
+        return {}
+    idir = Path(frames.meta.get("images_dir", files[0].parent))
+    match = _match(files, idir, [im.name for im in rec.images.values()])
+    return {int(indices[j]): name for j, name in match.items()}
 
 
 @SOURCES.register("colmap")
@@ -231,6 +251,8 @@ def open_colmap(
     }
 
     cameras: Cameras | None = None
+    # Every frame posed: its cameras can also be written as transforms.json and LLFF.
+    exporters: dict[str, Exporter] = {"colmap": export_sparse} if has_colmap_images(sparse) else {}
     if not has_colmap_images(sparse):
         log.warning("%s has no images.bin: frames have no poses", sparse)
         meta["unposed"] = [f.name for f in files]
@@ -251,10 +273,7 @@ def open_colmap(
             K = np.zeros((len(files), 3, 3))
             for i in range(len(files)):
                 im = posed[match[i]]
-                w2c = np.eye(4)
-                pose = im.cam_from_world  # a method in pycolmap >= 3.12, a property before
-                w2c[:3, :] = (pose() if callable(pose) else pose).matrix()
-                c2w[i] = np.linalg.inv(w2c)
+                c2w[i] = image_c2w(im)
                 cam = rec.cameras[im.camera_id]
                 K[i] = cam.calibration_matrix()
                 # A truncated cameras.bin reads without error but with garbage or zeros.
@@ -274,12 +293,9 @@ def open_colmap(
                     check_aspect(root, native, (cam.width, cam.height))
                 K[i, 0, :] *= size[0] / cam.width
                 K[i, 1, :] *= size[1] / cam.height
-            cameras = Cameras(
-                c2w=c2w,
-                K=K,
-                near_far=_near_far(rec, [posed[match[i]] for i in range(len(files))], c2w),
-            )
-            meta["colmap_names"] = [match[i] for i in range(len(files))]
+            nf = point_depth_bounds(rec, [posed[match[i]] for i in range(len(files))], c2w)
+            cameras = Cameras(c2w=c2w, K=K, near_far=None if np.isnan(nf).any() else nf)
+            exporters = posed_exporters(rec)
     return FrameSet(
         kind="colmap",
         root=root,
@@ -288,7 +304,7 @@ def open_colmap(
         loader=read_rgb,
         cameras=cameras,
         colmap_dir=sparse,
-        exporters={"colmap": export_sparse} if has_colmap_images(sparse) else {},
+        exporters=exporters,
         meta=meta,
     )
 
@@ -333,11 +349,9 @@ def export_sparse(frames: FrameSet, indices: Sequence[int], folder: Path) -> Non
     sparse = frames.colmap_dir
     assert sparse is not None  # only sources with a model offer this exporter
     rec = read_model(sparse)
-    files = [frames.records[i].source_path for i in indices]
-    idir = Path(frames.meta.get("images_dir", files[0].parent))
-    match = _match(files, idir, [im.name for im in rec.images.values()])
-    keep = {match[j]: frames.records[i].name for j, i in enumerate(indices) if j in match}
-    unposed = [frames.records[i].name for j, i in enumerate(indices) if j not in match]
+    names = model_image_names(frames, indices, rec)
+    keep = {names[i]: frames.records[i].name for i in indices if i in names}
+    unposed = [frames.records[i].name for i in indices if i not in names]
     size = tuple(frames.meta.get("native_size", frames.size))
     unposed += restrict_model(rec, keep, (int(size[0]), int(size[1])))
     if unposed:
@@ -352,3 +366,18 @@ def export_sparse(frames: FrameSet, indices: Sequence[int], folder: Path) -> Non
     out = folder / "sparse" / "0"
     out.mkdir(parents=True)
     rec.write(str(out))
+
+
+def posed_exporters(rec: Any) -> dict[str, Exporter]:
+    """The exports of a COLMAP input whose frames all have poses in ``rec``: ``sparse/0``,
+    LLFF and (when nerfstudio knows every camera model) transforms.json."""
+    from conmax3d.sources.colmap_exports import (
+        NERFSTUDIO_CAMERAS,
+        export_colmap_poses_bounds,
+        export_colmap_transforms,
+    )
+
+    out: dict[str, Exporter] = {"colmap": export_sparse, "llff": export_colmap_poses_bounds}
+    if all(c.model.name in NERFSTUDIO_CAMERAS for c in rec.cameras.values()):
+        out["nerfstudio"] = export_colmap_transforms
+    return out

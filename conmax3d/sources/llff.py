@@ -15,7 +15,7 @@ the principal point is the image centre.
 from __future__ import annotations
 
 import logging
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -47,6 +47,19 @@ def llff_to_opencv(poses: np.ndarray) -> np.ndarray:
     c2w[:, :3, 2] = -poses[:, :, 2]  # z forward = -back
     c2w[:, :3, 3] = poses[:, :, 3]
     return c2w
+
+
+def opencv_to_llff(c2w: np.ndarray, hwf: np.ndarray, near_far: np.ndarray) -> np.ndarray:
+    """``(N, 17)`` poses_bounds rows from OpenCV c2w ``(N, 4, 4)``, ``hwf (N, 3)`` and
+    ``near_far (N, 2)``: the inverse of :func:`llff_to_opencv` plus ``hwf`` and bounds."""
+    c2w = np.asarray(c2w, dtype=np.float64)
+    poses = np.zeros((c2w.shape[0], 3, 5))
+    poses[:, :, 0] = c2w[:, :3, 1]  # down = y
+    poses[:, :, 1] = c2w[:, :3, 0]  # right = x
+    poses[:, :, 2] = -c2w[:, :3, 2]  # back = -z
+    poses[:, :, 3] = c2w[:, :3, 3]
+    poses[:, :, 4] = hwf
+    return np.concatenate([poses.reshape(-1, 15), np.asarray(near_far, dtype=np.float64)], 1)
 
 
 def read_poses_bounds(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -167,13 +180,8 @@ def llff_exporters(sparse: Path | None) -> dict[str, Exporter]:
 
 
 def export_poses_bounds(frames: FrameSet, indices: Sequence[int], folder: Path) -> None:
-    """Write poses_bounds.npy for the selected frames, its rows in sorted-name order.
-
-    Every LLFF loader (this one included) pairs row ``r`` with the ``r``-th image of the
-    sorted folder listing, so the rows follow the sorted names of the exported images,
-    not the pick order. ``hwf`` keeps the full-resolution values of the input, so the images
-    are also offered under the input's folder name (``images_8`` -> ``images``) for loaders
-    that are given the input's factor.
+    """Write poses_bounds.npy for the selected frames (:func:`write_poses_bounds`): their
+    rows of the input's file.
 
     Raises:
         InputError: A selected frame has no row in the input's poses_bounds.npy.
@@ -183,15 +191,45 @@ def export_poses_bounds(frames: FrameSet, indices: Sequence[int], folder: Path) 
     # Rows follow the sorted original names; map by name so that skipped or thinned
     # frames keep the right rows.
     row_of = {n: r for r, n in enumerate(meta.get("poses_bounds_names", []))}
+
+    def rows_for(order: list[int]) -> np.ndarray:
+        rows = [row_of.get(frames.records[i].source_path.name) for i in order]
+        missing = [frames.records[i].name for i, r in zip(order, rows, strict=True) if r is None]
+        if missing or any(r is not None and r >= pb.shape[0] for r in rows):
+            raise InputError(
+                f"{meta['poses_bounds']} has no row for "
+                f"{', '.join(missing[:3]) or 'some frames'}: it changed during the run? Run again"
+            )
+        return np.asarray(pb[rows])
+
+    write_poses_bounds(frames, indices, folder, rows_for)
+
+
+def write_poses_bounds(
+    frames: FrameSet,
+    indices: Sequence[int],
+    folder: Path,
+    rows_for: Callable[[list[int]], np.ndarray],
+) -> None:
+    """Write ``folder/poses_bounds.npy`` for the picks, its rows in sorted-name order.
+
+    Every LLFF loader (this one included) pairs row ``r`` with the ``r``-th image of the
+    sorted folder listing, so the rows follow the sorted names of the exported images,
+    not the pick order. ``hwf`` keeps the full-resolution values of the input, so the images
+    are also offered under the input's folder name (``images_8`` -> ``images``) for loaders
+    that are given the input's factor.
+
+    Args:
+        frames: The input frames (``meta["images_dir"]``: the folder they were read from).
+        indices: The picks.
+        folder: The output folder; its ``images/`` holds the picks.
+        rows_for: ``(n, 17)`` LLFF rows of the frames it is given, in that order (the
+            picks sorted by name).
+    """
     order = sorted(indices, key=lambda i: frames.records[i].name)
-    rows = [row_of.get(frames.records[i].source_path.name) for i in order]
-    missing = [frames.records[i].name for i, r in zip(order, rows, strict=True) if r is None]
-    if missing or any(r is not None and r >= pb.shape[0] for r in rows):
-        raise InputError(
-            f"{meta['poses_bounds']} has no row for {', '.join(missing[:3]) or 'some frames'}: "
-            "it changed during the run? Run again"
-        )
-    np.save(folder / "poses_bounds.npy", pb[rows])
-    images_dir = Path(meta.get("images_dir", "images")).name
+    rows = np.asarray(rows_for(order), dtype=np.float64)
+    assert rows.shape == (len(order), 17)
+    np.save(folder / "poses_bounds.npy", rows)
+    images_dir = Path(frames.meta.get("images_dir", "images")).name
     if images_dir != "images" and not (folder / images_dir).exists():
         (folder / images_dir).symlink_to("images", target_is_directory=True)

@@ -29,7 +29,7 @@ import math
 import os
 import shutil
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -337,20 +337,44 @@ def _absolute_paths(entry: dict[str, Any], base: Path) -> dict[str, Any]:
 
 
 def export_transforms(frames: FrameSet, indices: Sequence[int], folder: Path) -> None:
-    """Write a transforms.json that loads from the output folder.
-
-    Every field of the input json is kept; ``frames`` holds the picks (``file_path``
-    ``images/<name>``) and up to :data:`EVAL_FRAMES` frames that were not picked, copied
-    (or linked, as the picks are) into ``eval/``; ``train_filenames`` lists the picks and
-    ``val_filenames`` / ``test_filenames`` the eval frames (the picks when every frame was
-    picked), as nerfstudio's dataparser reads them.
-    """
+    """Write a transforms.json that loads from the output folder (:func:`write_transforms`),
+    keeping every field of the input json and of its frames."""
     path = Path(frames.meta["transforms"])
     doc = json.loads(path.read_text())
     by_file: dict[Path, dict[str, Any]] = {}
     for f in doc.get("frames", []):
         if isinstance(f, dict) and _file_path(f) is not None:
             by_file.setdefault(_resolve(path.parent, str(f["file_path"])).resolve(), f)
+
+    def entry(i: int) -> dict[str, Any]:
+        src = by_file.get(frames.records[i].source_path.resolve(), {})
+        return _absolute_paths(src, path.parent)
+
+    write_transforms(frames, indices, folder, _absolute_paths(doc, path.parent), entry)
+
+
+def write_transforms(
+    frames: FrameSet,
+    indices: Sequence[int],
+    folder: Path,
+    doc: dict[str, Any],
+    entry: Callable[[int], dict[str, Any]],
+) -> None:
+    """Write ``folder/transforms.json``: the fields of ``doc``, and ``frames`` holding the
+    picks (``file_path`` ``images/<name>``) and up to :data:`EVAL_FRAMES` frames that were
+    not picked, copied (or linked, as the picks are) into ``eval/``; ``train_filenames``
+    lists the picks and ``val_filenames`` / ``test_filenames`` the eval frames (the picks
+    when every frame was picked), as nerfstudio's dataparser reads them.
+
+    Args:
+        frames: The input frames.
+        indices: The picks.
+        folder: The output folder; its ``images/`` holds the picks.
+        doc: The top-level fields (camera, ``applied_transform``, ...); ``frames`` and the
+            split lists are replaced.
+        entry: A frame's own fields (``transform_matrix``, per-frame intrinsics, ...) by
+            frame index; ``file_path`` is set here.
+    """
     held_out = eval_indices(len(frames), indices)
     linked = any((folder / "images" / frames.records[i].name).is_symlink() for i in indices)
     if held_out:
@@ -361,17 +385,17 @@ def export_transforms(frames: FrameSet, indices: Sequence[int], folder: Path) ->
     for sub, idx, names in (("images", indices, train), ("eval", held_out, val)):
         for i in idx:
             rec = frames.records[i]
-            entry = _absolute_paths(by_file.get(rec.source_path.resolve(), {}), path.parent)
-            entry["file_path"] = f"{sub}/{rec.name}"
+            fields = dict(entry(i))
+            fields["file_path"] = f"{sub}/{rec.name}"
             if sub == "eval":
                 dst = folder / "eval" / rec.name
                 if linked:
                     dst.symlink_to(rec.source_path.resolve())
                 else:
                     shutil.copy2(rec.source_path, dst)
-            out_frames.append(entry)
-            names.append(entry["file_path"])
-    doc = _absolute_paths(doc, path.parent)
+            out_frames.append(fields)
+            names.append(fields["file_path"])
+    doc = dict(doc)
     doc["frames"] = out_frames
     doc["train_filenames"] = train
     doc["val_filenames"] = val or list(train)

@@ -1,7 +1,8 @@
 """The exported folders load with the real parsers: scripts/check_exports.py runs
-nerfstudio 1.1.5's nerfstudio-data and colmap dataparsers (train and val splits) in the
-Python named by ``CONMAX3D_NS_PYTHON`` (scripts/make_ns_venv.sh builds it; skipped when
-unset), and pycolmap plus the LLFF convention in this one."""
+nerfstudio 1.1.5's nerfstudio-data and colmap dataparsers (train and val splits) and its
+colmap_to_json (against a COLMAP input's transforms.json) in the Python named by
+``CONMAX3D_NS_PYTHON`` (scripts/make_ns_venv.sh builds it; skipped when unset), and
+pycolmap plus the LLFF convention in this one."""
 
 from __future__ import annotations
 
@@ -51,6 +52,9 @@ def test_pycolmap_and_llff_convention(exported):
     assert "OK   " in text and "FAIL" not in text
     assert any(line.startswith("OK") and "pycolmap" in line for line in text.splitlines())
     assert any(line.startswith("OK") and " llff:" in line for line in text.splitlines())
+    # the COLMAP input's LLFF export agrees with the poses_bounds.npy LLFF made of its model
+    beer = next(line for line in text.splitlines() if "beer10 llff:" in line)
+    assert beer.startswith("OK") and "vs the input's poses_bounds.npy" in beer, beer
 
 
 def test_real_nerfstudio_parsers(exported):
@@ -61,4 +65,8 @@ def test_real_nerfstudio_parsers(exported):
     ok = [line for line in text.splitlines() if line.startswith("OK")]
     assert any("nerfstudio-data: train 8 images" in line for line in ok), text
     assert any("nerfstudio colmap: train" in line for line in ok), text
+    # the COLMAP input's transforms.json: nerfstudio-data loads it, and it is what
+    # nerfstudio's own colmap_to_json writes from the exported sparse/0
+    assert any("beer10 nerfstudio-data: train 10 images" in line for line in ok), text
+    assert any("beer10 nerfstudio colmap_to_json: 10 train frames" in line for line in ok), text
     assert "FAIL" not in text

@@ -89,8 +89,9 @@ def test_llff_matches_colmap_on_beer(shared_data):
     assert np.allclose(llff.cameras.K[0], colmap.cameras.K[0])
     assert np.allclose(llff.cameras.K[:, :2, 2], colmap.cameras.K[:, :2, 2])
     assert np.allclose(llff.cameras.K, colmap.cameras.K, rtol=0.1, atol=1e-9)
-    # Both bound the depths of the points each image sees (LLFF's 0.1 / 99.9 percentiles).
-    assert np.allclose(llff.cameras.near_far, colmap.cameras.near_far, rtol=0.02)
+    # Both bound the depths of the points each image sees (LLFF's 0.1 / 99.9 percentiles,
+    # each point once): beer's poses_bounds.npy is LLFF's imgs2poses of its sparse/0.
+    assert np.allclose(llff.cameras.near_far, colmap.cameras.near_far, rtol=0, atol=1e-9)
 
 
 def test_downscale_and_bad_scenes(shared_data, tmp_path):
