@@ -295,7 +295,7 @@ def open_colmap(
                 K[i, 1, :] *= size[1] / cam.height
             nf = point_depth_bounds(rec, [posed[match[i]] for i in range(len(files))], c2w)
             cameras = Cameras(c2w=c2w, K=K, near_far=None if np.isnan(nf).any() else nf)
-            exporters = posed_exporters(rec)
+            exporters = posed_exporters(rec, bounds=not np.isnan(nf).all())
     return FrameSet(
         kind="colmap",
         root=root,
@@ -368,16 +368,19 @@ def export_sparse(frames: FrameSet, indices: Sequence[int], folder: Path) -> Non
     rec.write(str(out))
 
 
-def posed_exporters(rec: Any) -> dict[str, Exporter]:
+def posed_exporters(rec: Any, *, bounds: bool) -> dict[str, Exporter]:
     """The exports of a COLMAP input whose frames all have poses in ``rec``: ``sparse/0``,
-    LLFF and (when nerfstudio knows every camera model) transforms.json."""
+    LLFF (when some image observes points: ``bounds``, which poses_bounds.npy needs) and
+    (when nerfstudio knows every camera model) transforms.json."""
     from conmax3d.sources.colmap_exports import (
         NERFSTUDIO_CAMERAS,
         export_colmap_poses_bounds,
         export_colmap_transforms,
     )
 
-    out: dict[str, Exporter] = {"colmap": export_sparse, "llff": export_colmap_poses_bounds}
+    out: dict[str, Exporter] = {"colmap": export_sparse}
+    if bounds:
+        out["llff"] = export_colmap_poses_bounds
     if all(c.model.name in NERFSTUDIO_CAMERAS for c in rec.cameras.values()):
         out["nerfstudio"] = export_colmap_transforms
     return out

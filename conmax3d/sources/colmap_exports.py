@@ -159,31 +159,34 @@ def _write_ply(path: Path, rec: Any, image_ids: set[int]) -> int:
 def export_colmap_poses_bounds(frames: FrameSet, indices: Sequence[int], folder: Path) -> None:
     """Write poses_bounds.npy for the picks of a posed COLMAP input (see the module
     docstring). A pick that observes no point gets the nearest near and farthest far of
-    the others, with a warning.
+    the frames that do, with a warning (the exporter is only offered when some do).
 
     Raises:
-        InputError: The model cannot be read, lost a frame's pose, or no pick observes a
-            point.
+        InputError: The model cannot be read or lost a frame's pose.
     """
     assert frames.colmap_dir is not None
     rec = read_model(frames.colmap_dir)
     images = _posed_images(frames, rec)
 
+    def bounds_of(order: Sequence[int]) -> np.ndarray:
+        ims = [images[i] for i in order]
+        return point_depth_bounds(rec, ims, np.stack([image_c2w(im) for im in ims]))
+
     def rows_for(order: list[int]) -> np.ndarray:
         ims = [images[i] for i in order]
-        c2w = np.stack([image_c2w(im) for im in ims])
-        bounds = point_depth_bounds(rec, ims, c2w)
+        bounds = bounds_of(order)
         empty = np.isnan(bounds).any(axis=1)
-        if empty.all():
-            raise InputError(
-                f"{frames.colmap_dir}: none of the picks observes a 3D point, so "
-                "poses_bounds.npy has no depth bounds: use --export colmap or nerfstudio"
-            )
         if empty.any():
-            bounds[empty] = [bounds[~empty, 0].min(), bounds[~empty, 1].max()]
+            every = bounds_of(range(len(frames)))
+            if np.isnan(every).all():
+                raise InputError(
+                    f"{frames.colmap_dir}: no image observes a 3D point, so poses_bounds.npy "
+                    "has no depth bounds: use --export colmap or nerfstudio"
+                )
+            bounds[empty] = [np.nanmin(every[:, 0]), np.nanmax(every[:, 1])]
             log.warning(
                 "%s: %s observe no 3D point; poses_bounds.npy gives them the bounds of "
-                "the other picks",
+                "all the frames",
                 frames.colmap_dir,
                 ", ".join(frames.records[i].name for i, e in zip(order, empty, strict=True) if e),
             )
@@ -194,6 +197,7 @@ def export_colmap_poses_bounds(frames: FrameSet, indices: Sequence[int], folder:
             ],
             dtype=np.float64,
         )
+        c2w = np.stack([image_c2w(im) for im in ims])
         return opencv_to_llff(c2w, hwf, bounds)
 
     write_poses_bounds(frames, indices, folder, rows_for)

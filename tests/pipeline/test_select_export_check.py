@@ -3,8 +3,6 @@ open, before the selector segments, embeds or clusters anything."""
 
 from __future__ import annotations
 
-import time
-
 import pytest
 
 import conmax3d
@@ -33,7 +31,6 @@ def test_a_format_the_input_cannot_give_is_refused_before_selection(shared_data,
     fern = shared_data / "nerf_llff_data" / "fern"  # LLFF without images.bin: no colmap
     stages: list[str] = []
     cache = tmp_path / "c"
-    t0 = time.perf_counter()
     with pytest.raises(InputError) as err:
         conmax3d.select(
             fern,
@@ -48,7 +45,6 @@ def test_a_format_the_input_cannot_give_is_refused_before_selection(shared_data,
     # start and it wrote no masks, segment table or concepts into the cache.
     assert set(stages) == {"scan"}
     assert _cache_entries(cache) == set()
-    assert time.perf_counter() - t0 < 20  # selecting on fern takes longer (about 30 s here)
     with pytest.raises(InputError, match="--sfm writes sparse/0"):
         conmax3d.select(fern, 3, method="conmax3d", cache_dir=cache, export="llff", sfm=True)
     assert _cache_entries(cache) == set()

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import conmax3d
-from conmax3d.sources.colmap import open_colmap, read_model
+from conmax3d.sources.colmap import image_c2w, open_colmap, point_depth_bounds, read_model
 from conmax3d.sources.colmap_exports import APPLIED_TRANSFORM
 from conmax3d.sources.llff import open_llff
 from conmax3d.sources.nerfstudio import open_nerfstudio
@@ -130,3 +130,30 @@ def test_poses_bounds_round_trip_and_llff_imgs2poses(beer, beer7):
     rec = read_model(beer / "sparse" / "0")
     focal = {im.name: rec.cameras[im.camera_id].params[0] for im in rec.images.values()}
     assert np.allclose(poses[:, 2, 4], [focal[n] for n in sorted(sel.names)])
+
+
+def test_llff_bounds_of_a_pick_that_observes_no_point(beer, tmp_path, caplog):
+    def blind(rec) -> None:  # 0005.jpg observes no point; a model without points at all
+        im = next(im for im in rec.images.values() if im.name == "0005.jpg")
+        for pid in {q.point3D_id for q in im.points2D if q.has_point3D()}:
+            rec.delete_point3D(pid)
+
+    frames = open_colmap(_scene(beer, tmp_path / "blind", blind))
+    assert frames.cameras is not None and frames.cameras.near_far is None
+    (tmp_path / "out").mkdir()
+    picks = [frames.names.index("0005.jpg"), frames.names.index("0040.jpg")]
+    frames.export(picks, tmp_path / "out", ["llff"])
+    pb = np.load(tmp_path / "out" / "poses_bounds.npy")
+    assert "0005.jpg observe no 3D point" in caplog.text
+    rec = read_model(tmp_path / "blind" / "sparse" / "0")
+    ims = sorted(rec.images.values(), key=lambda im: im.name)
+    every = point_depth_bounds(rec, ims, np.stack([image_c2w(im) for im in ims]))
+    assert np.isnan(every[5]).all() and not np.isnan(every[40]).any()
+    assert np.allclose(pb[1, 15:], every[40])  # 0040.jpg keeps its own bounds
+    assert np.allclose(pb[0, 15:], [np.nanmin(every[:, 0]), np.nanmax(every[:, 1])])
+
+    def no_points(rec) -> None:
+        for pid in list(rec.points3D):
+            rec.delete_point3D(pid)
+
+    assert "llff" not in open_colmap(_scene(beer, tmp_path / "none", no_points)).exporters
