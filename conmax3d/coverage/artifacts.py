@@ -15,16 +15,14 @@ def segment_artifacts(
     table: SegmentTable, labels: np.ndarray, reduced: np.ndarray, frames: FrameSet
 ) -> dict[str, np.ndarray]:
     """The arrays the report reads (docs/selection-schema.md, artifacts/conmax3d.npz)."""
-    hw = table.bitmaps.shape[1:]
-    flat = table.bitmaps.reshape(len(table), -1)
     return {
         "frame_hw": np.array([frames.height, frames.width], np.int32),
-        "bitmap_hw": np.array(hw, np.int32),
+        "bitmap_hw": np.array(table.hw, np.int32),
         "seg_frame": table.frame.astype(np.int32),
         "seg_label": labels.astype(np.int32),
         "seg_area": table.area.astype(np.int32),
         "seg_bbox": table.bbox.astype(np.int32),
-        "seg_bitmap": np.packbits(flat, axis=1),
+        "seg_bitmap": table.bits,
         "embeddings": table.embeddings.astype(np.float16),
         "reduced": reduced.astype(np.float32),
         "thumbs": table.thumbs,

@@ -19,30 +19,42 @@ from collections.abc import Sequence
 import numpy as np
 
 
+def element_dtype(n_elements: int) -> type[np.signedinteger]:
+    """The narrowest of int32 and int64 that holds element ids below ``n_elements``.
+
+    Element ids are the largest per-frame arrays the selector holds (one per covered cell
+    and concept); int32 halves them, and the greedy engine uses them as they are.
+    """
+    return np.int32 if n_elements <= np.iinfo(np.int32).max else np.int64
+
+
 def concept_elements(
-    seg_frame: np.ndarray, seg_label: np.ndarray, bitmaps: np.ndarray, n_frames: int
+    seg_frame: np.ndarray, seg_label: np.ndarray, bits: np.ndarray, n_pix: int, n_frames: int
 ) -> tuple[list[np.ndarray], int]:
     """Element ids each frame covers.
 
     Args:
         seg_frame: ``(S,)`` frame of each segment.
         seg_label: ``(S,)`` concept of each segment (``-1``: outlier, ignored).
-        bitmaps: ``bool (S, h, w)`` segment masks at the bitmap resolution.
+        bits: ``uint8 (S, ceil(n_pix / 8))`` segment masks at the bitmap resolution, each
+            row ``np.packbits`` of the flattened mask
+            (:func:`conmax3d.features.segments.pack_bitmaps`).
+        n_pix: Cells of one bitmap (``h * w``).
         n_frames: Number of frames.
 
     Returns:
-        ``(items, n_elements)``: ``items[i]`` the sorted unique element ids of frame ``i``.
+        ``(items, n_elements)``: ``items[i]`` the sorted unique element ids of frame ``i``
+        (int32 when they fit, see :func:`element_dtype`).
     """
-    n_pix = int(np.prod(bitmaps.shape[1:])) if bitmaps.ndim == 3 else 0
     n_concepts = int(seg_label.max()) + 1 if seg_label.size else 0
-    flat = bitmaps.reshape(bitmaps.shape[0], -1) if bitmaps.size else bitmaps
+    n_el = max(1, n_concepts * n_pix)
+    dtype = element_dtype(n_el)
     per_frame: list[list[np.ndarray]] = [[] for _ in range(n_frames)]
     for j in np.nonzero(seg_label >= 0)[0]:
-        per_frame[int(seg_frame[j])].append(
-            int(seg_label[j]) * n_pix + np.flatnonzero(flat[j]).astype(np.int64)
-        )
-    items = [np.unique(np.concatenate(p)) if p else np.zeros(0, np.int64) for p in per_frame]
-    return items, max(1, n_concepts * n_pix)
+        cells = np.flatnonzero(np.unpackbits(bits[j], count=n_pix)).astype(dtype)
+        per_frame[int(seg_frame[j])].append(cells + dtype(int(seg_label[j]) * n_pix))
+    items = [np.unique(np.concatenate(p)) if p else np.zeros(0, dtype) for p in per_frame]
+    return items, n_el
 
 
 def utility(items: Sequence[np.ndarray], n_elements: int, chosen: Sequence[int], i: int) -> int:

@@ -52,7 +52,7 @@ def concept_terms(
 ) -> list[Term]:
     """Concept coverage and the weighted concept levers, each normalised to 1 (times its
     weight) for the whole frame set."""
-    n_pix = int(np.prod(table.bitmaps.shape[1:]))
+    n_pix = table.n_pix
     terms = [Term("concepts", items, n_el, np.full(n_el, 1.0 / max(pool_total, 1.0)))]
     if sharpness > 0:
         from conmax3d.coverage.quality import (

@@ -62,6 +62,7 @@ def quality_elements(
     flat = levels.reshape(levels.shape[0], -1)
     out = []
     for i, e in enumerate(items):
+        e = e.astype(np.int64, copy=False)  # ids times the levels may pass int32
         lv = flat[i][e % max(1, n_pix)] if e.size else np.zeros(0, np.int64)
         parts = [e[lv >= lvl] * n_levels + (lvl - 1) for lvl in range(1, n_levels + 1)]
         out.append(np.sort(np.concatenate(parts)) if parts else np.zeros(0, np.int64))

@@ -183,7 +183,9 @@ def frame_elements(run: RunData, frame: int) -> np.ndarray:
     assert arr is not None
     segs = run.frame_segments(frame)
     labels = np.asarray(arr["seg_label"])[segs]
-    items, _ = concept_elements(np.zeros(len(segs), np.int64), labels, run.masks(segs), 1)
+    items, _ = concept_elements(
+        np.zeros(len(segs), np.int64), labels, run.packed_masks(segs), _n_pix(run), 1
+    )
     return items[0]
 
 

@@ -142,14 +142,17 @@ class RunData:
             }
         return self._by_frame.get(int(index), np.zeros(0, dtype=np.int64))
 
-    def masks(self, segments: np.ndarray) -> np.ndarray:
-        """Unpacked ``bool (len(segments), h, w)`` masks at the bitmap resolution."""
+    def packed_masks(self, segments: np.ndarray) -> np.ndarray:
+        """The masks of ``segments`` bit-packed, one row each, as the selector holds them."""
         arr = self.conmax3d
         if arr is None:
             raise InputError("this run has no ConMax3D artifacts")
+        return np.asarray(arr["seg_bitmap"])[np.asarray(segments, dtype=np.int64)]
+
+    def masks(self, segments: np.ndarray) -> np.ndarray:
+        """Unpacked ``bool (len(segments), h, w)`` masks at the bitmap resolution."""
         h, w = self.bitmap_hw
-        packed = np.asarray(arr["seg_bitmap"])[np.asarray(segments, dtype=np.int64)]
-        bits = np.unpackbits(packed, axis=1, count=h * w)
+        bits = np.unpackbits(self.packed_masks(segments), axis=1, count=h * w)
         return bits.astype(bool).reshape(len(segments), h, w)
 
     def thumb(self, index: int) -> np.ndarray | None:

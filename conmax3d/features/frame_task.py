@@ -2,7 +2,7 @@
 
 :func:`frame_task` runs in a worker (a local process, a Ray task or this process) and
 returns only what the selector keeps for the whole set: the segments' areas, boxes,
-bitmaps and embeddings and the frame's thumbnail. The full-resolution masks never leave
+bit-packed bitmaps and embeddings and the frame's thumbnail. The full-resolution masks never leave
 the worker, so what crosses process boundaries, and what the caller holds, is small.
 The cache entries it writes are the same, whichever executor runs it.
 """
@@ -52,11 +52,11 @@ def frame_task(shared: FrameShared, i: int) -> dict[str, Any]:
     """Decode, segment and embed frame ``i`` through the cache; its compact arrays.
 
     Returns:
-        ``area``, ``bbox``, ``bitmaps``, ``embeddings`` (one row per segment), ``thumb``,
-        ``timings`` (seconds decoding, segmenting, embedding) and the cache ``hits`` and
-        ``misses`` of this frame.
+        ``area``, ``bbox``, ``bits`` (bit-packed bitmaps), ``embeddings`` (one row per
+        segment), ``thumb``, ``timings`` (seconds decoding, segmenting, embedding) and the
+        cache ``hits`` and ``misses`` of this frame.
     """
-    from conmax3d.features.segments import _frame_segments, downsample_masks
+    from conmax3d.features.segments import _frame_segments, downsample_masks, pack_bitmaps
 
     t = {"decode": 0.0, "segment": 0.0, "embed": 0.0}
     cache = shared.cache
@@ -81,7 +81,7 @@ def frame_task(shared: FrameShared, i: int) -> dict[str, Any]:
     return {
         "area": masks.reshape(n, -1).sum(1).astype(np.int32),
         "bbox": mask_boxes(masks).astype(np.int32),
-        "bitmaps": downsample_masks(masks, shared.hw),
+        "bits": pack_bitmaps(downsample_masks(masks, shared.hw)),
         "embeddings": np.asarray(emb, np.float32),
         "thumb": thumb,
         "timings": t,

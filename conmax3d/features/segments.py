@@ -2,7 +2,8 @@
 
 Frames are processed one at a time (decode, segment, embed), so memory stays bounded by
 one frame's masks; what is kept for the whole set are the segments' embeddings, areas,
-boxes and their masks downsampled to the coverage-bitmap resolution.
+boxes and their masks downsampled to the coverage-bitmap resolution, bit-packed (one bit
+per cell: the table grows by about a kilobyte per segment for its bitmap instead of eight).
 """
 
 from __future__ import annotations
@@ -34,22 +35,46 @@ class SegmentTable:
         frame: ``int32 (S,)`` frame index of each segment.
         area: ``int32 (S,)`` pixels at the working resolution.
         bbox: ``int32 (S, 4)`` x0, y0, x1, y1 (exclusive).
-        bitmaps: ``bool (S, h, w)`` masks at the bitmap resolution.
+        bits: ``uint8 (S, ceil(h * w / 8))`` masks at the bitmap resolution, each row
+            ``np.packbits`` of the flattened ``(h, w)`` mask (:func:`pack_bitmaps`).
         embeddings: ``float32 (S, D)`` unit vectors.
         thumbs: ``uint8 (N, h, w, 3)`` frames at the bitmap resolution.
+        hw: Bitmap size ``(h, w)``.
         timings: Seconds spent decoding, segmenting and embedding (cache hits cost ~0).
     """
 
     frame: np.ndarray
     area: np.ndarray
     bbox: np.ndarray
-    bitmaps: np.ndarray
+    bits: np.ndarray
     embeddings: np.ndarray
     thumbs: np.ndarray
+    hw: tuple[int, int]
     timings: dict[str, float] = field(default_factory=dict)
 
     def __len__(self) -> int:
         return int(self.frame.shape[0])
+
+    @property
+    def n_pix(self) -> int:
+        """Cells of one bitmap."""
+        h, w = self.hw
+        return h * w
+
+    def bitmaps(self) -> np.ndarray:
+        """``bool (S, h, w)``: the bitmaps unpacked (eight times the table's bytes)."""
+        return unpack_bitmaps(self.bits, self.hw)
+
+
+def pack_bitmaps(bitmaps: np.ndarray) -> np.ndarray:
+    """``bool (n, h, w)`` -> ``uint8 (n, ceil(h * w / 8))``, one packed row per mask."""
+    return np.packbits(bitmaps.reshape(bitmaps.shape[0], -1), axis=1)
+
+
+def unpack_bitmaps(bits: np.ndarray, hw: tuple[int, int]) -> np.ndarray:
+    """The inverse of :func:`pack_bitmaps`."""
+    flat = np.unpackbits(bits, axis=1, count=hw[0] * hw[1]).astype(bool)
+    return flat.reshape(bits.shape[0], *hw)
 
 
 def bitmap_size(size: tuple[int, int], scale: int) -> tuple[int, int]:
@@ -116,15 +141,14 @@ def _frame_segments(
         masks = segmenter.segment(img)
         t["segment"] += time.perf_counter() - t0
         return {
-            "packed": np.packbits(masks.reshape(masks.shape[0], -1), axis=1),
+            "packed": pack_bitmaps(masks),
             "shape": np.array(masks.shape, dtype=np.int64),
             "thumb": downsample_image(img, hw),
         }
 
     seg = cached(cache, "masks", {**seg_key, "frame": h}, run_segment)
     shape = tuple(int(v) for v in seg["shape"])
-    masks = np.unpackbits(seg["packed"], axis=1, count=shape[1] * shape[2]).astype(bool)
-    masks = masks.reshape(shape)
+    masks = unpack_bitmaps(seg["packed"], (shape[1], shape[2]))
     thumb = seg["thumb"] if seg["thumb"].shape[:2] == hw else downsample_image(image.get(), hw)
 
     def run_embed() -> dict[str, np.ndarray]:
@@ -174,7 +198,7 @@ def compute_segments(
     n = len(frames)
     hashes = [frames.content_hash(i) for i in range(n)]
     tkey = table_key(emb_key, hw, hashes)
-    found = load_table(cache, tkey, hw)
+    found = load_table(cache, tkey)
     if found is not None:
         progress(STAGE, n, n)
         return found
@@ -221,15 +245,16 @@ def _assemble(per_frame: list[dict[str, Any] | None], hw: tuple[int, int]) -> Se
         frame=np.repeat(np.arange(len(per_frame), dtype=np.int32), counts),
         area=np.zeros(total, np.int32),
         bbox=np.zeros((total, 4), np.int32),
-        bitmaps=np.zeros((total, *hw), bool),
+        bits=np.zeros((total, (hw[0] * hw[1] + 7) // 8), np.uint8),
         embeddings=np.zeros((total, dims), np.float32),
         thumbs=np.zeros((len(per_frame), *hw, 3), np.uint8),
+        hw=hw,
     )
     at = 0
     for i, r in enumerate(per_frame):
         assert r is not None  # the executor returned every frame, or raised
         out.thumbs[i] = r["thumb"]
-        for name in ("area", "bbox", "bitmaps", "embeddings"):
+        for name in ("area", "bbox", "bits", "embeddings"):
             getattr(out, name)[at : at + counts[i]] = r[name]
         at += counts[i]
         per_frame[i] = None

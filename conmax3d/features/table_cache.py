@@ -5,7 +5,8 @@ A warm run with another ``k`` (or another HDBSCAN or selection parameter) needs 
 means unpacking every frame's full-resolution masks and downsampling them again. This
 entry holds the table itself (bitmaps bit-packed), keyed by what it depends on: the
 embeddings' key (segmenter, embedder, working size), the bitmap size and the content
-hashes of the frames in order. The per-frame entries stay the source of truth: a new
+hashes of the frames in order. The table keeps its bitmaps packed in memory too, so
+they are stored and read as they are. The per-frame entries stay the source of truth: a new
 frame, a removed one or another order misses here and is rebuilt from them.
 """
 
@@ -13,8 +14,6 @@ from __future__ import annotations
 
 import hashlib
 from typing import TYPE_CHECKING, Any
-
-import numpy as np
 
 from conmax3d.cache import Cache
 
@@ -31,9 +30,7 @@ def table_key(emb_key: dict[str, Any], hw: tuple[int, int], hashes: list[str]) -
     return {"table": _VERSION, **emb_key, "hw": list(hw), "frames": frames, "n": len(hashes)}
 
 
-def load_table(
-    cache: Cache | None, key: dict[str, Any], hw: tuple[int, int]
-) -> SegmentTable | None:
+def load_table(cache: Cache | None, key: dict[str, Any]) -> SegmentTable | None:
     """The cached table, or None (no cache, no entry, or an entry of another shape)."""
     from conmax3d.features.segments import SegmentTable
 
@@ -42,19 +39,22 @@ def load_table(
     z = cache.load(NAMESPACE, key)
     if z is None:
         return None
+    hw = (int(key["hw"][0]), int(key["hw"][1]))
     try:
-        n_seg = int(z["frame"].shape[0])
-        bitmaps = np.unpackbits(z["bitmaps"], axis=1, count=hw[0] * hw[1]).astype(bool)
         table = SegmentTable(
             frame=z["frame"],
             area=z["area"],
             bbox=z["bbox"],
-            bitmaps=bitmaps.reshape(n_seg, *hw),
+            bits=z["bitmaps"],
             embeddings=z["embeddings"],
             thumbs=z["thumbs"],
+            hw=hw,
             timings={"decode": 0.0, "segment": 0.0, "embed": 0.0},
         )
-    except (KeyError, ValueError):
+    except KeyError:
+        return None
+    n_seg = len(table)
+    if table.bits.shape != (n_seg, (hw[0] * hw[1] + 7) // 8) or table.thumbs.shape[1:3] != hw:
         return None
     cache.hits += 1
     return table
@@ -71,7 +71,7 @@ def store_table(cache: Cache | None, key: dict[str, Any], table: SegmentTable) -
             "frame": table.frame,
             "area": table.area,
             "bbox": table.bbox,
-            "bitmaps": np.packbits(table.bitmaps.reshape(len(table), -1), axis=1),
+            "bitmaps": table.bits,
             "embeddings": table.embeddings,
             "thumbs": table.thumbs,
         },

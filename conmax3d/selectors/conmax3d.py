@@ -265,7 +265,7 @@ def select_by_coverage(
     Returns:
         The result and the full greedy order (until nothing is left to gain).
     """
-    items, n_el = concept_elements(table.frame, labels, table.bitmaps, frames_n)
+    items, n_el = concept_elements(table.frame, labels, table.bits, table.n_pix, frames_n)
     pool_total = float(np.unique(np.concatenate([items[i] for i in pool])).size) if pool else 0.0
     added = extra.terms if extra is not None else []
     weighted = spread > 0 or sharpness > 0 or bool(added)
@@ -304,8 +304,7 @@ def select_by_coverage(
         covered[items[i]] = True
         totals.append((totals[-1] if totals else 0) + gains[-1])
     curve = [t / pool_total for t in totals] if pool_total > 0 else []
-    n_pix = int(np.prod(table.bitmaps.shape[1:]))
-    news = new_concepts(items, n_pix, order[:k])
+    news = new_concepts(items, table.n_pix, order[:k])
     per_term = term_gains(terms, order[:k]) if added else [{} for _ in order[:k]]
     picks = [
         Pick(

@@ -32,8 +32,15 @@ class GreedyStep:
 
 
 def _as_set(a: np.ndarray) -> np.ndarray:
-    """``a`` as a sorted array of distinct int64 ids, not copied when it already is one."""
-    arr = np.asarray(a, dtype=np.int64)
+    """``a`` as a sorted array of distinct integer ids, not copied when it already is one.
+
+    int32 and int64 ids are kept as they are (``concept_elements`` gives int32 when the ids
+    fit: half the memory, and a copy per item here would double it again); anything else
+    becomes int64.
+    """
+    arr = np.asarray(a)
+    if arr.dtype not in (np.int32, np.int64):
+        arr = arr.astype(np.int64)
     if arr.ndim != 1:
         arr = arr.reshape(-1)
     # Callers' items are usually sorted and distinct already (``concept_elements`` makes

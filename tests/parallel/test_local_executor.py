@@ -58,7 +58,7 @@ def _tables(frames, segmenter, cache, workers):
 
 
 def _same(a, b):
-    for name in ("frame", "area", "bbox", "bitmaps", "embeddings", "thumbs"):
+    for name in ("frame", "area", "bbox", "bits", "embeddings", "thumbs"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
 
 

@@ -73,7 +73,7 @@ def _table(frames, seg, cache, executor):
 
 
 def _same(a, b):
-    for name in ("frame", "area", "bbox", "bitmaps", "embeddings", "thumbs"):
+    for name in ("frame", "area", "bbox", "bits", "embeddings", "thumbs"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
 
 

@@ -69,7 +69,7 @@ def test_strata_give_one_pick_per_window(seed):
     assert res.curve is not None and res.curve[-1] == pytest.approx(1.0)
     assert order[: len(picked)] == picked
     # the same picks as the reference partition-matroid greedy
-    items, n_el = concept_elements(t.frame, labels, t.bitmaps, n)
+    items, n_el = concept_elements(t.frame, labels, t.bits, t.n_pix, n)
     groups = -1 - np.arange(n)
     for g, w in enumerate(windows):
         groups[w] = g
@@ -83,10 +83,10 @@ def test_sharpness_objective_is_greedy_on_the_combined_coverage(seed):
     n, k = 10, 3
     t, labels = random_table(rng, n)
     res, _ = select_by_coverage(t, labels, frames_n=n, k=k, pool=list(range(n)), sharpness=1.0)
-    items, n_el = concept_elements(t.frame, labels, t.bitmaps, n)
+    items, n_el = concept_elements(t.frame, labels, t.bits, t.n_pix, n)
     pool_total = np.unique(np.concatenate(items)).size
     levels = sharpness_levels(local_sharpness(t.thumbs))
-    q, n_q = quality_elements(items, n_el, int(np.prod(t.bitmaps.shape[1:])), levels, 3)
+    q, n_q = quality_elements(items, n_el, t.n_pix, levels, 3)
     comb = [np.concatenate([a, b + n_el]) for a, b in zip(items, q, strict=True)]
     w = np.concatenate([np.full(n_el, 1 / pool_total), np.full(n_q, 1 / (3 * pool_total))])
     ref = [s.item for s in greedy_naive(comb, n_el + n_q, k, weights=w)]
@@ -104,7 +104,7 @@ def test_first_ends_forces_both_ends_then_greedy_on_the_rest(seed):
     picked = [p.index for p in res.picks if not p.filled]
     assert picked[:2] == [1, 13]
     # Reference: the naive greedy with the two ends' elements already covered.
-    items, n_el = concept_elements(t.frame, labels, t.bitmaps, n)
+    items, n_el = concept_elements(t.frame, labels, t.bits, t.n_pix, n)
     covered = np.zeros(n_el, dtype=bool)
     covered[np.concatenate([items[1], items[13]])] = True
     rest = [a[~covered[a]] for a in items]
