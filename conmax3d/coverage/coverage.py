@@ -49,11 +49,19 @@ def concept_elements(
     n_concepts = int(seg_label.max()) + 1 if seg_label.size else 0
     n_el = max(1, n_concepts * n_pix)
     dtype = element_dtype(n_el)
-    per_frame: list[list[np.ndarray]] = [[] for _ in range(n_frames)]
-    for j in np.nonzero(seg_label >= 0)[0]:
-        cells = np.flatnonzero(np.unpackbits(bits[j], count=n_pix)).astype(dtype)
-        per_frame[int(seg_frame[j])].append(cells + dtype(int(seg_label[j]) * n_pix))
-    items = [np.unique(np.concatenate(p)) if p else np.zeros(0, dtype) for p in per_frame]
+    items = [np.zeros(0, dtype) for _ in range(n_frames)]
+    # One frame at a time (its segments in table order), so only one frame's per-segment
+    # arrays exist at once.
+    keep = np.flatnonzero(seg_label >= 0)
+    keep = keep[np.argsort(seg_frame[keep], kind="stable")]
+    bounds = np.flatnonzero(np.diff(seg_frame[keep])) + 1
+    for group in np.split(keep, bounds) if keep.size else []:
+        parts = [
+            np.flatnonzero(np.unpackbits(bits[j], count=n_pix)).astype(dtype)
+            + dtype(int(seg_label[j]) * n_pix)
+            for j in group
+        ]
+        items[int(seg_frame[group[0]])] = np.unique(np.concatenate(parts))
     return items, n_el
 
 

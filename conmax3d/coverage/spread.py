@@ -24,15 +24,25 @@ def appearance_descriptors(thumbs: np.ndarray, size: tuple[int, int] = (32, 24))
     """Zero-mean, unit-norm grey thumbnails ``(N, w*h)`` of frames ``(N, H, W, 3)``.
 
     Their dot product is the normalised cross-correlation of two frames, which falls off
-    as the camera moves: a viewpoint proxy that needs no poses.
+    as the camera moves: a viewpoint proxy that needs no poses. Frames are converted a
+    block at a time (each frame's numbers do not depend on the others), so the float64
+    copy of the thumbnails, 24 times their bytes, is never made for the whole set.
     """
     n, big_h, big_w = thumbs.shape[:3]
     w, h = min(size[0], big_w), min(size[1], big_h)
     sy, sx = big_h // h, big_w // w
-    grey = thumbs[:, : h * sy, : w * sx].astype(np.float64).mean(axis=3)
-    small = grey.reshape(n, h, sy, w, sx).mean(axis=(2, 4)).reshape(n, -1)
-    small -= small.mean(axis=1, keepdims=True)
-    return small / np.maximum(np.linalg.norm(small, axis=1, keepdims=True), 1e-12)
+    out = np.empty((n, w * h), np.float64)
+    for a in range(0, n, _BLOCK):
+        b = min(n, a + _BLOCK)
+        grey = thumbs[a:b, : h * sy, : w * sx].astype(np.float64).mean(axis=3)
+        small = grey.reshape(b - a, h, sy, w, sx).mean(axis=(2, 4)).reshape(b - a, -1)
+        small -= small.mean(axis=1, keepdims=True)
+        out[a:b] = small / np.maximum(np.linalg.norm(small, axis=1, keepdims=True), 1e-12)
+    return out
+
+
+#: Frames per block of :func:`appearance_descriptors`.
+_BLOCK = 64
 
 
 def representation_elements(

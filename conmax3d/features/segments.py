@@ -68,7 +68,8 @@ class SegmentTable:
 
 def pack_bitmaps(bitmaps: np.ndarray) -> np.ndarray:
     """``bool (n, h, w)`` -> ``uint8 (n, ceil(h * w / 8))``, one packed row per mask."""
-    return np.packbits(bitmaps.reshape(bitmaps.shape[0], -1), axis=1)
+    n_pix = int(np.prod(bitmaps.shape[1:]))
+    return np.packbits(bitmaps.reshape(bitmaps.shape[0], n_pix), axis=1)
 
 
 def unpack_bitmaps(bits: np.ndarray, hw: tuple[int, int]) -> np.ndarray:
@@ -202,17 +203,17 @@ def compute_segments(
     if found is not None:
         progress(STAGE, n, n)
         return found
-    per_frame: list[dict[str, Any] | None] = [None] * n
+    builder = _TableBuilder(n, hw)
     done = 0
 
     def collect(i: int, r: dict[str, Any]) -> None:
         nonlocal done
-        per_frame[i] = r
         for name, sec in r["timings"].items():
             t[name] += sec
         if cache is not None:
             cache.hits += r["hits"]
             cache.misses += r["misses"]
+        builder.add(i, r)
         done += 1
         progress(STAGE, done, n)
 
@@ -226,36 +227,83 @@ def compute_segments(
         label=lambda i: f"frame {frames.records[i].name}",
         prepare=warm_up,
     )
-    table = _assemble(per_frame, hw)
+    table = builder.finish()
     table.timings = t
     store_table(cache, tkey, table)
     return table
 
 
-def _assemble(per_frame: list[dict[str, Any] | None], hw: tuple[int, int]) -> SegmentTable:
-    """One table from the frames' results, in frame order, freeing each as it is copied.
+#: The table's per-segment arrays: dtype and the shape of one row.
+def _row_layout(hw: tuple[int, int], dims: int) -> dict[str, tuple[Any, tuple[int, ...]]]:
+    return {
+        "area": (np.int32, ()),
+        "bbox": (np.int32, (4,)),
+        "bits": (np.uint8, ((hw[0] * hw[1] + 7) // 8,)),
+        "embeddings": (np.float32, (dims,)),
+    }
 
-    The arrays are allocated once at their final size, so the peak is the table plus one
-    frame's results, not twice the table.
+
+class _TableBuilder:
+    """The table, appended to frame by frame in frame order as the results arrive.
+
+    Results come in completion order; one that arrives ahead of an unfinished frame waits
+    (the executors keep a few frames in flight, so few wait). Each result is copied into
+    the table's arrays and dropped at once, so the peak is the table plus a few frames,
+    not the table twice (as collecting every result first and concatenating would be).
+    The arrays grow in place (``ndarray.resize``: a ``realloc``, which moves large blocks
+    without copying them), their capacity projected from the frames so far.
     """
-    counts = [0 if r is None else int(r["area"].shape[0]) for r in per_frame]
-    total = sum(counts)
-    dims = next((r["embeddings"].shape[1] for r in per_frame if r and r["area"].shape[0]), 1)
-    out = SegmentTable(
-        frame=np.repeat(np.arange(len(per_frame), dtype=np.int32), counts),
-        area=np.zeros(total, np.int32),
-        bbox=np.zeros((total, 4), np.int32),
-        bits=np.zeros((total, (hw[0] * hw[1] + 7) // 8), np.uint8),
-        embeddings=np.zeros((total, dims), np.float32),
-        thumbs=np.zeros((len(per_frame), *hw, 3), np.uint8),
-        hw=hw,
-    )
-    at = 0
-    for i, r in enumerate(per_frame):
-        assert r is not None  # the executor returned every frame, or raised
-        out.thumbs[i] = r["thumb"]
-        for name in ("area", "bbox", "bits", "embeddings"):
-            getattr(out, name)[at : at + counts[i]] = r[name]
-        at += counts[i]
-        per_frame[i] = None
-    return out
+
+    def __init__(self, n: int, hw: tuple[int, int]) -> None:
+        self.n, self.hw = n, hw
+        self.next = 0
+        self.used = 0
+        self.waiting: dict[int, dict[str, Any]] = {}
+        self.counts = np.zeros(n, np.int64)
+        self.thumbs = np.zeros((n, *hw, 3), np.uint8)
+        self.arrays: dict[str, np.ndarray] = {}
+
+    def add(self, i: int, r: dict[str, Any]) -> None:
+        self.waiting[i] = r
+        while self.next in self.waiting:
+            self._append(self.next, self.waiting.pop(self.next))
+            self.next += 1
+
+    def _append(self, i: int, r: dict[str, Any]) -> None:
+        self.thumbs[i] = r["thumb"]
+        m = int(r["area"].shape[0])
+        self.counts[i] = m
+        if m == 0:
+            return
+        if not self.arrays:
+            layout = _row_layout(self.hw, int(r["embeddings"].shape[1]))
+            cap = m * self.n + m  # calloc: pages not written stay unallocated
+            self.arrays = {k: np.zeros((cap, *row), dt) for k, (dt, row) in layout.items()}
+        end = self.used + m
+        cap = self.arrays["area"].shape[0]
+        if end > cap:
+            projected = end * self.n // (i + 1)
+            cap = max(end, projected + projected // 8)
+            for a in self.arrays.values():
+                a.resize((cap, *a.shape[1:]), refcheck=False)
+        for name, a in self.arrays.items():
+            a[self.used : end] = r[name]
+        self.used = end
+
+    def finish(self) -> SegmentTable:
+        """The table (every frame must have been added)."""
+        if self.next != self.n:
+            raise RuntimeError(f"frames {self.next}..{self.n - 1} are missing")
+        arrays = self.arrays
+        if not arrays:
+            layout = _row_layout(self.hw, 1)
+            arrays = {k: np.zeros((0, *row), dt) for k, (dt, row) in layout.items()}
+        for a in arrays.values():
+            a.resize((self.used, *a.shape[1:]), refcheck=False)
+        self.arrays = {}
+        return SegmentTable(
+            frame=np.repeat(np.arange(self.n, dtype=np.int32), self.counts),
+            thumbs=self.thumbs,
+            hw=self.hw,
+            **arrays,
+        )

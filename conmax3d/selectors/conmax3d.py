@@ -227,6 +227,15 @@ def frame_features(table: SegmentTable, n_frames: int) -> np.ndarray:
     return feats / np.maximum(norms, 1e-12)
 
 
+def _union_size(items: list[np.ndarray], n_el: int, chosen: list[int]) -> int:
+    """Elements in the union of ``items[chosen]`` (a mask, not a sort of their concatenation:
+    one byte per element instead of the pool's elements twice)."""
+    mask = np.zeros(n_el, dtype=bool)
+    for i in chosen:
+        mask[items[i]] = True
+    return int(np.count_nonzero(mask))
+
+
 def select_by_coverage(
     table: SegmentTable,
     labels: np.ndarray,
@@ -266,7 +275,7 @@ def select_by_coverage(
         The result and the full greedy order (until nothing is left to gain).
     """
     items, n_el = concept_elements(table.frame, labels, table.bits, table.n_pix, frames_n)
-    pool_total = float(np.unique(np.concatenate([items[i] for i in pool])).size) if pool else 0.0
+    pool_total = float(_union_size(items, n_el, pool))
     added = extra.terms if extra is not None else []
     weighted = spread > 0 or sharpness > 0 or bool(added)
     groups = None

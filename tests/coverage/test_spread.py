@@ -42,3 +42,16 @@ def test_appearance_descriptors_are_unit_and_shift_sensitive():
     d = appearance_descriptors(np.concatenate([base, base, shifted]))
     assert np.allclose(np.linalg.norm(d, axis=1), 1)
     assert d[0] @ d[1] > 0.999 and d[0] @ d[2] < 0.9
+
+
+def test_descriptors_by_blocks_equal_the_whole_set_at_once():
+    # The blocks change where the float64 copy lives, not a single number.
+    rng = np.random.default_rng(3)
+    thumbs = (rng.random((150, 71, 126, 3)) * 255).astype(np.uint8)
+    grey = thumbs[:, :69, :126].astype(np.float64).mean(axis=3)
+    small = grey.reshape(150, 23, 3, 42, 3).mean(axis=(2, 4)).reshape(150, -1)
+    small -= small.mean(axis=1, keepdims=True)
+    ref = small / np.maximum(np.linalg.norm(small, axis=1, keepdims=True), 1e-12)
+    out = appearance_descriptors(thumbs, size=(42, 23))
+    assert out.shape == (150, 42 * 23)
+    assert np.array_equal(out, ref)
