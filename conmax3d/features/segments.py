@@ -303,7 +303,10 @@ class _TableBuilder:
         self.arrays = {}
         return SegmentTable(
             frame=np.repeat(np.arange(self.n, dtype=np.int32), self.counts),
+            area=arrays["area"],
+            bbox=arrays["bbox"],
+            bits=arrays["bits"],
+            embeddings=arrays["embeddings"],
             thumbs=self.thumbs,
             hw=self.hw,
-            **arrays,
         )
