@@ -233,8 +233,8 @@ def compute_segments(
     return table
 
 
-#: The table's per-segment arrays: dtype and the shape of one row.
 def _row_layout(hw: tuple[int, int], dims: int) -> dict[str, tuple[Any, tuple[int, ...]]]:
+    """The table's per-segment arrays: dtype and the shape of one row."""
     return {
         "area": (np.int32, ()),
         "bbox": (np.int32, (4,)),
