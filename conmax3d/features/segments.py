@@ -2,7 +2,8 @@
 
 Frames are processed one at a time (decode, segment, embed), so memory stays bounded by
 one frame's masks; what is kept for the whole set are the segments' embeddings, areas,
-boxes and their masks downsampled to the coverage-bitmap resolution.
+boxes and their masks downsampled to the coverage-bitmap resolution, bit-packed (one bit
+per cell: the table grows by about a kilobyte per segment for its bitmap instead of eight).
 """
 
 from __future__ import annotations
@@ -34,22 +35,47 @@ class SegmentTable:
         frame: ``int32 (S,)`` frame index of each segment.
         area: ``int32 (S,)`` pixels at the working resolution.
         bbox: ``int32 (S, 4)`` x0, y0, x1, y1 (exclusive).
-        bitmaps: ``bool (S, h, w)`` masks at the bitmap resolution.
+        bits: ``uint8 (S, ceil(h * w / 8))`` masks at the bitmap resolution, each row
+            ``np.packbits`` of the flattened ``(h, w)`` mask (:func:`pack_bitmaps`).
         embeddings: ``float32 (S, D)`` unit vectors.
         thumbs: ``uint8 (N, h, w, 3)`` frames at the bitmap resolution.
+        hw: Bitmap size ``(h, w)``.
         timings: Seconds spent decoding, segmenting and embedding (cache hits cost ~0).
     """
 
     frame: np.ndarray
     area: np.ndarray
     bbox: np.ndarray
-    bitmaps: np.ndarray
+    bits: np.ndarray
     embeddings: np.ndarray
     thumbs: np.ndarray
+    hw: tuple[int, int]
     timings: dict[str, float] = field(default_factory=dict)
 
     def __len__(self) -> int:
         return int(self.frame.shape[0])
+
+    @property
+    def n_pix(self) -> int:
+        """Cells of one bitmap."""
+        h, w = self.hw
+        return h * w
+
+    def bitmaps(self) -> np.ndarray:
+        """``bool (S, h, w)``: the bitmaps unpacked (eight times the table's bytes)."""
+        return unpack_bitmaps(self.bits, self.hw)
+
+
+def pack_bitmaps(bitmaps: np.ndarray) -> np.ndarray:
+    """``bool (n, h, w)`` -> ``uint8 (n, ceil(h * w / 8))``, one packed row per mask."""
+    n_pix = int(np.prod(bitmaps.shape[1:]))
+    return np.packbits(bitmaps.reshape(bitmaps.shape[0], n_pix), axis=1)
+
+
+def unpack_bitmaps(bits: np.ndarray, hw: tuple[int, int]) -> np.ndarray:
+    """The inverse of :func:`pack_bitmaps`."""
+    flat = np.unpackbits(bits, axis=1, count=hw[0] * hw[1]).astype(bool)
+    return flat.reshape(bits.shape[0], *hw)
 
 
 def bitmap_size(size: tuple[int, int], scale: int) -> tuple[int, int]:
@@ -116,15 +142,14 @@ def _frame_segments(
         masks = segmenter.segment(img)
         t["segment"] += time.perf_counter() - t0
         return {
-            "packed": np.packbits(masks.reshape(masks.shape[0], -1), axis=1),
+            "packed": pack_bitmaps(masks),
             "shape": np.array(masks.shape, dtype=np.int64),
             "thumb": downsample_image(img, hw),
         }
 
     seg = cached(cache, "masks", {**seg_key, "frame": h}, run_segment)
     shape = tuple(int(v) for v in seg["shape"])
-    masks = np.unpackbits(seg["packed"], axis=1, count=shape[1] * shape[2]).astype(bool)
-    masks = masks.reshape(shape)
+    masks = unpack_bitmaps(seg["packed"], (shape[1], shape[2]))
     thumb = seg["thumb"] if seg["thumb"].shape[:2] == hw else downsample_image(image.get(), hw)
 
     def run_embed() -> dict[str, np.ndarray]:
@@ -174,21 +199,21 @@ def compute_segments(
     n = len(frames)
     hashes = [frames.content_hash(i) for i in range(n)]
     tkey = table_key(emb_key, hw, hashes)
-    found = load_table(cache, tkey, hw)
+    found = load_table(cache, tkey)
     if found is not None:
         progress(STAGE, n, n)
         return found
-    per_frame: list[dict[str, Any] | None] = [None] * n
+    builder = _TableBuilder(n, hw)
     done = 0
 
     def collect(i: int, r: dict[str, Any]) -> None:
         nonlocal done
-        per_frame[i] = r
         for name, sec in r["timings"].items():
             t[name] += sec
         if cache is not None:
             cache.hits += r["hits"]
             cache.misses += r["misses"]
+        builder.add(i, r)
         done += 1
         progress(STAGE, done, n)
 
@@ -202,35 +227,86 @@ def compute_segments(
         label=lambda i: f"frame {frames.records[i].name}",
         prepare=warm_up,
     )
-    table = _assemble(per_frame, hw)
+    table = builder.finish()
     table.timings = t
     store_table(cache, tkey, table)
     return table
 
 
-def _assemble(per_frame: list[dict[str, Any] | None], hw: tuple[int, int]) -> SegmentTable:
-    """One table from the frames' results, in frame order, freeing each as it is copied.
+def _row_layout(hw: tuple[int, int], dims: int) -> dict[str, tuple[Any, tuple[int, ...]]]:
+    """The table's per-segment arrays: dtype and the shape of one row."""
+    return {
+        "area": (np.int32, ()),
+        "bbox": (np.int32, (4,)),
+        "bits": (np.uint8, ((hw[0] * hw[1] + 7) // 8,)),
+        "embeddings": (np.float32, (dims,)),
+    }
 
-    The arrays are allocated once at their final size, so the peak is the table plus one
-    frame's results, not twice the table.
+
+class _TableBuilder:
+    """The table, appended to frame by frame in frame order as the results arrive.
+
+    Results come in completion order; one that arrives ahead of an unfinished frame waits
+    (the executors keep a few frames in flight, so few wait). Each result is copied into
+    the table's arrays and dropped at once, so the peak is the table plus a few frames,
+    not the table twice (as collecting every result first and concatenating would be).
+    The arrays grow in place (``ndarray.resize``: a ``realloc``, which moves large blocks
+    without copying them), their capacity projected from the frames so far.
     """
-    counts = [0 if r is None else int(r["area"].shape[0]) for r in per_frame]
-    total = sum(counts)
-    dims = next((r["embeddings"].shape[1] for r in per_frame if r and r["area"].shape[0]), 1)
-    out = SegmentTable(
-        frame=np.repeat(np.arange(len(per_frame), dtype=np.int32), counts),
-        area=np.zeros(total, np.int32),
-        bbox=np.zeros((total, 4), np.int32),
-        bitmaps=np.zeros((total, *hw), bool),
-        embeddings=np.zeros((total, dims), np.float32),
-        thumbs=np.zeros((len(per_frame), *hw, 3), np.uint8),
-    )
-    at = 0
-    for i, r in enumerate(per_frame):
-        assert r is not None  # the executor returned every frame, or raised
-        out.thumbs[i] = r["thumb"]
-        for name in ("area", "bbox", "bitmaps", "embeddings"):
-            getattr(out, name)[at : at + counts[i]] = r[name]
-        at += counts[i]
-        per_frame[i] = None
-    return out
+
+    def __init__(self, n: int, hw: tuple[int, int]) -> None:
+        self.n, self.hw = n, hw
+        self.next = 0
+        self.used = 0
+        self.waiting: dict[int, dict[str, Any]] = {}
+        self.counts = np.zeros(n, np.int64)
+        self.thumbs = np.zeros((n, *hw, 3), np.uint8)
+        self.arrays: dict[str, np.ndarray] = {}
+
+    def add(self, i: int, r: dict[str, Any]) -> None:
+        self.waiting[i] = r
+        while self.next in self.waiting:
+            self._append(self.next, self.waiting.pop(self.next))
+            self.next += 1
+
+    def _append(self, i: int, r: dict[str, Any]) -> None:
+        self.thumbs[i] = r["thumb"]
+        m = int(r["area"].shape[0])
+        self.counts[i] = m
+        if m == 0:
+            return
+        if not self.arrays:
+            layout = _row_layout(self.hw, int(r["embeddings"].shape[1]))
+            cap = m * self.n + m  # calloc: pages not written stay unallocated
+            self.arrays = {k: np.zeros((cap, *row), dt) for k, (dt, row) in layout.items()}
+        end = self.used + m
+        cap = self.arrays["area"].shape[0]
+        if end > cap:
+            projected = end * self.n // (i + 1)
+            cap = max(end, projected + projected // 8)
+            for a in self.arrays.values():
+                a.resize((cap, *a.shape[1:]), refcheck=False)
+        for name, a in self.arrays.items():
+            a[self.used : end] = r[name]
+        self.used = end
+
+    def finish(self) -> SegmentTable:
+        """The table (every frame must have been added)."""
+        if self.next != self.n:
+            raise RuntimeError(f"frames {self.next}..{self.n - 1} are missing")
+        arrays = self.arrays
+        if not arrays:
+            layout = _row_layout(self.hw, 1)
+            arrays = {k: np.zeros((0, *row), dt) for k, (dt, row) in layout.items()}
+        for a in arrays.values():
+            a.resize((self.used, *a.shape[1:]), refcheck=False)
+        self.arrays = {}
+        return SegmentTable(
+            frame=np.repeat(np.arange(self.n, dtype=np.int32), self.counts),
+            area=arrays["area"],
+            bbox=arrays["bbox"],
+            bits=arrays["bits"],
+            embeddings=arrays["embeddings"],
+            thumbs=self.thumbs,
+            hw=self.hw,
+        )
