@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any
 from conmax3d.errors import InputError, UsageError, check_choice, check_int
 
 if TYPE_CHECKING:
+    from conmax3d.bench.harness.posed_points import TriangulationOptions
     from conmax3d.bench.harness.sfm_scene import SfMSceneOptions
 
 PROTOCOLS = ("holdout", "complement", "holdout-phases")
@@ -61,14 +62,17 @@ class BenchConfig:
             "exposure"; holdout protocols only: test views stay the clean originals).
         variant_seed: Seed of the variants' random choices.
         sfm: Options of the SfM run for scenes without poses (a video, an image folder;
-            ``conmax3d.bench.harness.sfm_scene.SfMSceneOptions`` fields).
+            ``conmax3d.bench.harness.sfm_scene.SfMSceneOptions`` fields); its long side and
+            matching also make the points of posed scenes that have none.
         long_side: Training / evaluation resolution (long side, pixels).
         select_long_side: Working resolution the selectors see.
         source_params: Extra keyword arguments of ``open_source`` (``downscale``...).
         data_dir: Folder relative scene paths are resolved against (None:
             ``$CONMAX3D_DATA``, else the current directory).
         lpips: LPIPS networks to report ("alex", "vgg").
-        points: Point initialisation ("auto", "colmap", "random"; see bench.scenes).
+        points: Point initialisation ("auto", "colmap", "random"; see bench.scenes). Unless
+            "random", a posed scene without points gets points triangulated with its
+            cameras (bench.harness.posed_points).
         max_points: Cap on the initial points (seeded subset), None: all.
         threads: CPU threads for the backend (None: torch's default).
         cache_dir: Selector cache (None: the default cache folder).
@@ -235,6 +239,16 @@ class BenchConfig:
             return SfMSceneOptions(**self.sfm)
         except TypeError as exc:
             raise UsageError(f"invalid sfm options {self.sfm}: {exc}") from None
+
+    def triangulation_options(self) -> TriangulationOptions:
+        """How posed scenes without points are triangulated: the ``sfm`` options' long
+        side and matching (the same SfM step as for pose-free scenes)."""
+        from conmax3d.bench.harness.posed_points import TriangulationOptions
+
+        o = self.sfm_options()
+        return TriangulationOptions(
+            max_side=o.long_side, exhaustive_max=o.exhaustive_max, seq_overlap=o.seq_overlap
+        )
 
     def phases(self) -> list[int | None]:
         """The holdout offsets a run is repeated at (None: one run, no phase)."""

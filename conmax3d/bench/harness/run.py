@@ -27,10 +27,13 @@ Protocols:
 
 Scenes without poses (a video, an image folder) are reconstructed once by SfM
 (:mod:`conmax3d.bench.harness.sfm_scene`, cached by content); unregistered frames leave pool and
-test set and are counted in ``config.json["scene_info"]["sfm"]``. A scene that cannot be
-opened or reconstructed gets an ``error.json`` (stage "scene") in each of its runs, and the
-benchmark goes on. Stress variants (:mod:`conmax3d.bench.harness.variants`) run as scene
-``<scene>@<variant>``: the pool is stressed, the test views are the clean originals.
+test set and are counted in ``config.json["scene_info"]["sfm"]``. A posed scene without
+points (a nerfstudio transforms.json, LLFF without points3D.bin) gets points triangulated
+with its own cameras (:mod:`conmax3d.bench.harness.posed_points`, cached by content, recorded
+in ``scene_info["triangulation"]``; ``scene_info["points"]`` says "triangulated"). A scene
+that cannot be opened or reconstructed gets an ``error.json`` (stage "scene") in each of its
+runs, and the benchmark goes on. Stress variants (:mod:`conmax3d.bench.harness.variants`) run
+as scene ``<scene>@<variant>``: the pool is stressed, the test views are the clean originals.
 
 ``seeds`` apply to the methods in ``seeded_methods`` (random); the other methods are
 deterministic and run with the first seed only. ``trainer_seeds`` apply to every method,
@@ -326,16 +329,31 @@ def run_bench(
 def _open_scene(
     scene: str, config: BenchConfig, root: Path, cb: ProgressCallback
 ) -> tuple[FrameSet, dict[str, Any]]:
-    """The scene's frames with cameras: the source's own, else from SfM (cached)."""
+    """The scene's frames with cameras: the source's own, else from SfM (cached).
+
+    A posed scene without points gets points triangulated with its own cameras (cached)
+    unless ``config.points`` is "random"; ``scene_info["triangulation"]`` records it.
+    """
+    from conmax3d.bench.harness.posed_points import attach_points, model_points_file
     from conmax3d.bench.harness.sfm_scene import sfm_scene
     from conmax3d.cache import default_cache_dir
     from conmax3d.sources import open_source
 
     path = resolve_scene(scene, config.data_dir, root)
     frames = open_source(path, long_side=config.select_long_side, **config.source_params)
-    if frames.cameras is not None:
-        return frames, {}
     cache = Path(config.cache_dir) if config.cache_dir else default_cache_dir()
+    if frames.cameras is not None:
+        if config.points == "random" or model_points_file(frames) is not None:
+            return frames, {}
+        posed, tri = attach_points(
+            path,
+            frames,
+            config.triangulation_options(),
+            cache,
+            source_params=config.source_params,
+            progress=cb,
+        )
+        return posed, {"triangulation": tri}
     posed, info = sfm_scene(
         path, frames, config.sfm_options(), cache, source_params=config.source_params, progress=cb
     )

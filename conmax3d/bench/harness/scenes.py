@@ -2,11 +2,13 @@
 
 The frames are decoded at the training resolution (long side ``long_side``), the
 intrinsics are scaled to it, and the initial points come from the COLMAP sparse model
-next to the frames (``frames.colmap_dir/points3D.bin``) when it is present and agrees with
-the cameras: the points are projected into the training cameras and used only when most
-land inside the image in front of the camera (LLFF's poses are written from the same COLMAP
-model, so they share its world frame; a source that recentred the poses would not).
-Otherwise the backend initialises randomly inside the frustums between ``near_far``.
+next to the frames (``frames.colmap_dir/points3D.bin``), or from the points triangulated
+with the scene's own cameras (``frames.meta["points3d"]``, see
+:mod:`conmax3d.bench.harness.posed_points`), when they agree with the cameras: the points
+are projected into the training cameras and used only when most land inside the image in
+front of some camera (LLFF's poses are written from the same COLMAP model, so they share
+its world frame; a source that recentred the poses would not). Otherwise the backend
+initialises randomly inside the frustums between ``near_far``.
 
 ``points3D.bin`` is read with a small reader of COLMAP's documented binary format because
 the LLFF scenes ship it without ``images.bin``, which ``pycolmap.Reconstruction`` needs.
@@ -17,11 +19,11 @@ from __future__ import annotations
 import logging
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from conmax3d.bench.harness.posed_points import model_points_file
 from conmax3d.bench.splat.base import ReconScene
 from conmax3d.errors import InputError, check_choice, check_float, check_int
 from conmax3d.sources.base import FrameSet, working_size
@@ -29,8 +31,8 @@ from conmax3d.sources.points3d import read_points3d_bin
 
 log = logging.getLogger(__name__)
 
-#: Ways to initialise the points: "auto" (COLMAP if it agrees with the cameras, else
-#: random), "colmap" (required), "random" (always random).
+#: Ways to initialise the points: "auto" (the scene's points, COLMAP or triangulated, if
+#: they agree with the cameras, else random), "colmap" (required), "random" (always random).
 POINT_MODES = ("auto", "colmap", "random")
 
 
@@ -152,7 +154,7 @@ def build_bench_scene(
         seed: Seed of that subset.
 
     Returns:
-        The scene; ``info["points"]`` says "colmap" or "random" and why.
+        The scene; ``info["points"]`` says "colmap", "triangulated" or "random" and why.
 
     Raises:
         InputError: The frames have no cameras, or ``points="colmap"`` cannot be honoured.
@@ -185,7 +187,7 @@ def build_bench_scene(
         if pts is None and points == "colmap":
             raise InputError(f"{frames.root}: cannot use COLMAP points: {why['points_reason']}")
         if pts is not None:
-            info["points"] = "colmap"
+            info["points"] = str(frames.meta.get("points_source", "colmap"))
             if max_points is not None and len(pts) > max_points and cols is not None:
                 keep = np.sort(
                     np.random.default_rng(seed).choice(len(pts), max_points, replace=False)
@@ -258,11 +260,11 @@ def _near_far_from_axes(c2w: np.ndarray) -> np.ndarray | None:
 def _colmap_points(
     frames: FrameSet, c2w: np.ndarray, K: np.ndarray, size: tuple[int, int], min_in_view: float
 ) -> tuple[np.ndarray | None, np.ndarray | None, dict[str, Any]]:
-    if frames.colmap_dir is None:
-        return None, None, {"points_reason": "no COLMAP model"}
-    path = Path(frames.colmap_dir) / "points3D.bin"
-    if not path.is_file():
-        return None, None, {"points_reason": f"no {path.name} in {frames.colmap_dir}"}
+    path = model_points_file(frames)
+    if path is None:
+        if frames.colmap_dir is None:
+            return None, None, {"points_reason": "no COLMAP model"}
+        return None, None, {"points_reason": f"no points3D.bin in {frames.colmap_dir}"}
     xyz, rgb, _ = read_points3d_bin(path)
     if len(xyz) == 0:
         return None, None, {"points_reason": "points3D.bin holds no points"}

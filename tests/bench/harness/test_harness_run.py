@@ -233,6 +233,9 @@ def toy_config(tmp_path: Path, **kw: Any) -> BenchConfig:
         "lpips": [],
         "select_long_side": 160,
         "cache_dir": str(tmp_path / "cache"),
+        # The mean-image backend ignores points: no triangulation of the posed toy scene
+        # (tests/bench/harness/test_posed_points.py runs it).
+        "points": "random",
     }
     return BenchConfig(**{**base, **kw})
 
