@@ -11,10 +11,16 @@ trains at a small size, and the test views are scored, once per initialisation:
 * ``points``: the scene's points: COLMAP's, else triangulated with its cameras
   (``conmax3d.bench.harness.posed_points``), as ``points = "auto"`` does.
 
+``--as-nerfstudio DIR`` first writes a COLMAP scene's model as a nerfstudio
+``transforms.json`` in ``DIR`` (OpenGL camera-to-world, the model's pinhole intrinsics,
+images linked from ``images_2/``) and runs on that copy (beer: the same frames, picks and
+test views as the COLMAP folder, without its points).
+
 Usage::
 
     python scripts/posed_points_check.py SCENE [--k 20] [--iterations 500] [--long-side 126]
-        [--seeds 0 1] [--cache /tmp/cache] [--json out.json]
+        [--seeds 0 1] [--inits random points] [--cache /tmp/cache] [--json out.json]
+        [--as-nerfstudio DIR]
 """
 
 from __future__ import annotations
@@ -39,6 +45,33 @@ from conmax3d.bench.splat.backends import SplatCPU
 from conmax3d.bench.splat.base import TrainContext
 from conmax3d.pipeline.select import select
 from conmax3d.sources import open_source
+from conmax3d.sources.nerfstudio import GL_TO_CV
+
+
+def write_as_nerfstudio(scene: Path, out: Path, images: str = "images_2") -> Path:
+    """``scene``'s COLMAP model (``sparse/0``) as ``out/transforms.json``; images linked."""
+    import pycolmap
+
+    rec = pycolmap.Reconstruction(str(scene / "sparse" / "0"))
+    (out / images).mkdir(parents=True, exist_ok=True)
+    frames = []
+    for im in sorted(rec.images.values(), key=lambda im: im.name):
+        cam = rec.cameras[im.camera_id]
+        w2c = np.eye(4)
+        w2c[:3] = im.cam_from_world().matrix()
+        f, cx, cy = cam.params[:3]  # SIMPLE_RADIAL / SIMPLE_PINHOLE: f, cx, cy first
+        link = out / images / im.name
+        if not link.exists():
+            link.symlink_to((scene / images / im.name).resolve())
+        frames.append(
+            {
+                "file_path": f"{images}/{im.name}",
+                "transform_matrix": (np.linalg.inv(w2c) @ GL_TO_CV).tolist(),
+                **{"fl_x": f, "fl_y": f, "cx": cx, "cy": cy, "w": cam.width, "h": cam.height},
+            }
+        )
+    (out / "transforms.json").write_text(json.dumps({"frames": frames}, indent=1))
+    return out
 
 
 def main() -> None:
@@ -51,7 +84,10 @@ def main() -> None:
     ap.add_argument("--inits", nargs="+", default=["random", "random-points-depth", "points"])
     ap.add_argument("--cache", type=Path, default=Path("/tmp/conmax3d-posed-points"))
     ap.add_argument("--json", type=Path)
+    ap.add_argument("--as-nerfstudio", type=Path)
     args = ap.parse_args()
+    if args.as_nerfstudio:
+        args.scene = write_as_nerfstudio(args.scene, args.as_nerfstudio)
 
     frames = open_source(args.scene, long_side=504)
     if model_points_file(frames) is None:

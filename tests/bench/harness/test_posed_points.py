@@ -83,26 +83,18 @@ def test_beer_as_nerfstudio_projects_the_colmap_points(shared_data: Path, tmp_pa
     """beer's COLMAP model written as a transforms.json: the cameras our reader returns are
     the COLMAP reader's, and put COLMAP's points where its 2D observations are (within the
     dropped radial term: about 0.4 px median at 360x640)."""
+    import importlib.util
+
     import pycolmap
 
+    script = Path(__file__).resolve().parents[3] / "scripts" / "posed_points_check.py"
+    spec = importlib.util.spec_from_file_location("posed_points_check", script)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
     root = shared_data / "handheld_yhuoyuh" / "beer"
+    module.write_as_nerfstudio(root, tmp_path)
     rec = pycolmap.Reconstruction(str(root / "sparse" / "0"))
-    (tmp_path / "images_2").mkdir()
-    frames = []
-    for im in sorted(rec.images.values(), key=lambda im: im.name):
-        cam = rec.cameras[im.camera_id]
-        w2c = np.eye(4)
-        w2c[:3] = im.cam_from_world().matrix()
-        f, cx, cy, _k = cam.params
-        (tmp_path / "images_2" / im.name).symlink_to(root / "images_2" / im.name)
-        frames.append(
-            {
-                "file_path": f"images_2/{im.name}",
-                "transform_matrix": (np.linalg.inv(w2c) @ GL_TO_CV).tolist(),
-                **{"fl_x": f, "fl_y": f, "cx": cx, "cy": cy, "w": cam.width, "h": cam.height},
-            }
-        )
-    (tmp_path / "transforms.json").write_text(json.dumps({"frames": frames}))
     ns = open_source(tmp_path, long_side=None)
     co = open_source(root, long_side=None)
     assert ns.kind == "nerfstudio" and ns.names == co.names and ns.size == (360, 640)
