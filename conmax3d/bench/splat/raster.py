@@ -26,6 +26,8 @@ import os
 import sys
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -68,8 +70,36 @@ def extension_dir() -> Path:
     h = hashlib.sha256(_SOURCE.read_bytes())
     h.update(" ".join(_CFLAGS + _LDFLAGS).encode())
     h.update(torch.__version__.encode())
+    # Two environments with the same torch version still build against different include
+    # paths; sharing one folder made each rebuild the other's (and a killed rebuild left
+    # its lock behind).
+    h.update(str(Path(torch.__file__).resolve().parent).encode())
     h.update(sys.version.encode())
     return extensions_root() / f"raster_{h.hexdigest()[:16]}"
+
+
+@contextmanager
+def build_lock(build: Path) -> Iterator[None]:
+    """Hold the build folder's ``flock`` and clear a lock file a killed build left.
+
+    torch's own build lock is a plain file (``lock``) that a live build deletes when it
+    ends; a build killed mid-way (Ctrl-C, a timeout) leaves it, and every later load then
+    waits for it forever. Every conmax3d build of ``build`` takes this ``flock`` first,
+    which the kernel releases when its holder dies, so whoever holds it knows that a
+    ``lock`` file there belongs to no live build.
+    """
+    import fcntl
+
+    with open(build / ".conmax3d.flock", "a+") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            stale = build / "lock"
+            if stale.exists():
+                log.warning("removing the lock file a killed rasterizer build left: %s", stale)
+                stale.unlink(missing_ok=True)
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
 
 
 def load_extension() -> Any:
@@ -90,14 +120,15 @@ def load_extension() -> Any:
         cached = any(build.glob(f"{name}*.so"))
         t0 = time.perf_counter()
         try:
-            _module = cpp_extension.load(
-                name=name,
-                sources=[str(_SOURCE)],
-                extra_cflags=list(_CFLAGS),
-                extra_ldflags=list(_LDFLAGS),
-                build_directory=str(build),
-                verbose=False,
-            )
+            with build_lock(build):
+                _module = cpp_extension.load(
+                    name=name,
+                    sources=[str(_SOURCE)],
+                    extra_cflags=list(_CFLAGS),
+                    extra_ldflags=list(_LDFLAGS),
+                    build_directory=str(build),
+                    verbose=False,
+                )
         except (RuntimeError, OSError, ImportError) as exc:
             raise ConMax3DError(
                 f"could not build the CPU rasterizer (needs g++ and ninja): {exc}"

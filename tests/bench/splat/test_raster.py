@@ -231,3 +231,44 @@ def test_non_finite_and_far_away_gaussians_are_skipped():
     r = torch.cat([radii, torch.full((4, 2), 10**6, dtype=torch.int32)])
     img, _ = rasterize(m, c, o, col, d, r, width, height)
     assert torch.equal(img, ref)
+
+
+def test_build_lock_clears_the_lock_a_killed_build_left(tmp_path, caplog):
+    from conmax3d.bench.splat.raster import build_lock
+
+    (tmp_path / "lock").touch()  # torch's build lock, left by a build that was killed
+    with caplog.at_level("WARNING"), build_lock(tmp_path):
+        assert not (tmp_path / "lock").exists()
+    assert "killed rasterizer build" in caplog.text
+
+
+def test_build_lock_waits_for_a_live_build(tmp_path):
+    import subprocess
+    import sys
+    import time
+
+    from conmax3d.bench.splat.raster import build_lock
+
+    # A live build holds the flock and its own lock file, and removes the file when done.
+    holder = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import fcntl, os, sys, time\n"
+            "f = open(sys.argv[1] + '/.conmax3d.flock', 'a+')\n"
+            "fcntl.flock(f, fcntl.LOCK_EX)\n"
+            "open(sys.argv[1] + '/lock', 'w').close()\n"
+            "print('held', flush=True)\n"
+            "time.sleep(1.0)\n"
+            "os.remove(sys.argv[1] + '/lock')\n",
+            str(tmp_path),
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    assert holder.stdout is not None and holder.stdout.readline().strip() == "held"
+    t0 = time.perf_counter()
+    with build_lock(tmp_path):
+        waited = time.perf_counter() - t0
+        assert holder.wait(timeout=30) == 0
+    assert waited > 0.5

@@ -1,0 +1,91 @@
+"""One markdown table of finished benchmark runs across result folders.
+
+Usage::
+
+    python scripts/dense_table.py bench_results/dense_beer bench_results/dense_bonsai \
+        --rename images=bonsai
+
+Rows: scene (with its stress variant), k, method; cells: PSNR / SSIM / LPIPS-alex mean over
+the finished runs of the cell (trainer and selection seeds) ± population std, the number of
+runs, and the PSNR difference to ``uniform`` of the same scene, variant and k (means over
+the same trainer seeds where uniform has them). Also the mean training time per run. Runs
+still in progress or failed (no ``metrics.json``) are left out, so a partial table is
+honest about what it holds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+
+def load(folders: list[Path]) -> dict[tuple[str, int, str], list[dict]]:
+    cells: dict[tuple[str, int, str], list[dict]] = defaultdict(list)
+    for folder in folders:
+        for metrics in sorted(folder.glob("*/*/k*/*/metrics.json")):
+            run = json.loads(metrics.read_text())
+            timings = json.loads((metrics.parent / "timings.json").read_text())
+            scene = metrics.parents[3].name
+            info = run["run"]
+            cells[(scene, int(info["k"]), str(info["method"]))].append(
+                {
+                    **run["mean"],
+                    "trainer_seed": info["trainer_seed"],
+                    "train_s": timings.get("backend_train", float("nan")),
+                }
+            )
+    return cells
+
+
+def fmt(values: list[float], digits: int) -> str:
+    v = np.asarray(values, dtype=float)
+    if len(v) == 1:
+        return f"{v[0]:.{digits}f}"
+    return f"{v.mean():.{digits}f} ± {v.std():.{digits}f}"
+
+
+def table(cells: dict[tuple[str, int, str], list[dict]], rename: dict[str, str]) -> str:
+    lines = [
+        "| scene | k | method | runs | PSNR↑ | SSIM↑ | LPIPS-alex↓ | ΔPSNR vs uniform "
+        "| train s/run |",
+        "|---|---:|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    for scene, k, method in sorted(cells, key=lambda c: (c[0], c[1], c[2] != "uniform", c[2])):
+        runs = cells[(scene, k, method)]
+        base = cells.get((scene, k, "uniform"), [])
+        diff = "–"
+        if base and method != "uniform":
+            seeds = {r["trainer_seed"] for r in runs}
+            same = [r["psnr"] for r in base if r["trainer_seed"] in seeds] or [
+                r["psnr"] for r in base
+            ]
+            diff = f"{np.mean([r['psnr'] for r in runs]) - np.mean(same):+.2f}"
+        lines.append(
+            f"| {_label(scene, rename)} | {k} | {method} | {len(runs)} "
+            f"| {fmt([r['psnr'] for r in runs], 2)} "
+            f"| {fmt([r['ssim'] for r in runs], 3)} | {fmt([r['lpips_alex'] for r in runs], 3)} "
+            f"| {diff} | {np.mean([r['train_s'] for r in runs]):.0f} |"
+        )
+    return "\n".join(lines)
+
+
+def _label(scene: str, rename: dict[str, str]) -> str:
+    name, at, variant = scene.partition("@")
+    return rename.get(name, name) + at + variant
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("folders", nargs="+", type=Path)
+    ap.add_argument("--rename", nargs="*", default=[], help="OLD=NEW scene labels")
+    args = ap.parse_args()
+    rename = dict(r.split("=", 1) for r in args.rename)
+    print(table(load(args.folders), rename))
+
+
+if __name__ == "__main__":
+    main()
