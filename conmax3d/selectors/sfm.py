@@ -194,6 +194,23 @@ def sfm_workspace_key(frames: FrameSet, opts: SfMOptions) -> str:
     return key_digest({"v": SFM_VERSION, "frames": hashes, "opts": keyed})
 
 
+def reuse_workspace(workspace: Path, version: int) -> dict[str, Any] | None:
+    """The ``done.json`` of a finished run of ``version`` in ``workspace`` (with
+    ``cached=True``), or None after removing whatever an unfinished or outdated run left."""
+    done = workspace / "done.json"
+    if done.is_file():
+        try:
+            info: dict[str, Any] = json.loads(done.read_text())
+            if info.get("v") == version:
+                info["cached"] = True
+                return info
+        except (OSError, ValueError):
+            pass
+    if workspace.exists():
+        shutil.rmtree(workspace)
+    return None
+
+
 def _image_names(n: int) -> list[str]:
     return [f"frame_{i:05d}.png" for i in range(n)]
 
@@ -228,17 +245,9 @@ def run_sfm(
     """
     import pycolmap
 
-    done = workspace / "done.json"
-    if done.is_file():
-        try:
-            info = json.loads(done.read_text())
-            if info.get("v") == SFM_VERSION:
-                info["cached"] = True
-                return info
-        except (OSError, ValueError):
-            pass
-    if workspace.exists():  # an unfinished or outdated run: start again
-        shutil.rmtree(workspace)
+    cached = reuse_workspace(workspace, SFM_VERSION)
+    if cached is not None:
+        return cached
     t0 = time.perf_counter()
     image_dir, db = workspace / "images", workspace / "database.db"
     _write_images(frames, image_dir, opts.max_side, progress)
@@ -291,7 +300,7 @@ def run_sfm(
         "matcher": matcher + ("+loops" if opts.vocab_tree and matcher == "sequential" else ""),
         "seconds": time.perf_counter() - t0,
     }
-    done.write_text(json.dumps(info))
+    (workspace / "done.json").write_text(json.dumps(info))
     info["cached"] = False
     return info
 

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import json
 import logging
-import shutil
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -112,21 +111,13 @@ def triangulate_known_poses(
     """
     import pycolmap
 
-    from conmax3d.selectors.sfm import _image_names, _write_images
+    from conmax3d.selectors.sfm import _image_names, _write_images, reuse_workspace
     from conmax3d.sources.colmap import quiet_colmap
 
     cams = _cameras(frames)
-    done = workspace / "done.json"
-    if done.is_file():
-        try:
-            info: dict[str, Any] = json.loads(done.read_text())
-            if info.get("v") == TRIANGULATION_VERSION:
-                info["cached"] = True
-                return info
-        except (OSError, ValueError):
-            pass
-    if workspace.exists():  # an unfinished or outdated run: start again
-        shutil.rmtree(workspace)
+    cached = reuse_workspace(workspace, TRIANGULATION_VERSION)
+    if cached is not None:
+        return cached
     t0 = time.perf_counter()
     image_dir, db_path, model = workspace / "images", workspace / "database.db", workspace / "model"
     names = _image_names(len(frames))
@@ -203,7 +194,7 @@ def triangulate_known_poses(
         "matcher": matcher,
         "seconds": time.perf_counter() - t0,
     }
-    done.write_text(json.dumps(info))
+    (workspace / "done.json").write_text(json.dumps(info))
     info["cached"] = False
     return info
 
