@@ -211,6 +211,27 @@ def reuse_workspace(workspace: Path, version: int) -> dict[str, Any] | None:
     return None
 
 
+def match_features(
+    db: Path, matcher: str, seed: int, seq_overlap: int, vocab_tree: str | None = None
+) -> None:
+    """Match the features of ``db``: every pair (``"exhaustive"``) or each image with its
+    ``seq_overlap`` successors (``"sequential"``, with loop closure when a vocabulary tree
+    is given); two-view verification seeded by ``seed``."""
+    import pycolmap
+
+    verify = pycolmap.TwoViewGeometryOptions()
+    verify.ransac.random_seed = seed  # the default (-1) seeds from the clock
+    if matcher == "exhaustive":
+        pycolmap.match_exhaustive(db, verification_options=verify)
+        return
+    pairing = pycolmap.SequentialPairingOptions()
+    pairing.overlap = seq_overlap
+    if vocab_tree:
+        pairing.loop_detection = True
+        pairing.vocab_tree_path = vocab_tree
+    pycolmap.match_sequential(db, pairing_options=pairing, verification_options=verify)
+
+
 def _image_names(n: int) -> list[str]:
     return [f"frame_{i:05d}.png" for i in range(n)]
 
@@ -261,17 +282,7 @@ def run_sfm(
         pycolmap.extract_features(db, image_dir, camera_mode=mode, reader_options=reader)
         progress("sfm features", 1, 1)
         progress("sfm matching", 0, 1)
-        verify = pycolmap.TwoViewGeometryOptions()
-        verify.ransac.random_seed = opts.seed  # the default (-1) seeds from the clock
-        if matcher == "exhaustive":
-            pycolmap.match_exhaustive(db, verification_options=verify)
-        else:
-            pairing = pycolmap.SequentialPairingOptions()
-            pairing.overlap = opts.seq_overlap
-            if opts.vocab_tree:
-                pairing.loop_detection = True
-                pairing.vocab_tree_path = opts.vocab_tree
-            pycolmap.match_sequential(db, pairing_options=pairing, verification_options=verify)
+        match_features(db, matcher, opts.seed, opts.seq_overlap, opts.vocab_tree)
         progress("sfm matching", 1, 1)
         mapping = pycolmap.IncrementalPipelineOptions()
         mapping.random_seed = opts.seed

@@ -111,7 +111,12 @@ def triangulate_known_poses(
     """
     import pycolmap
 
-    from conmax3d.selectors.sfm import _image_names, _write_images, reuse_workspace
+    from conmax3d.selectors.sfm import (
+        _image_names,
+        _write_images,
+        match_features,
+        reuse_workspace,
+    )
     from conmax3d.sources.colmap import quiet_colmap
 
     cams = _cameras(frames)
@@ -159,14 +164,7 @@ def triangulate_known_poses(
             cameras[im.camera_id] = cam
         db.close()
         progress("triangulation matching", 0, 1)
-        verify = pycolmap.TwoViewGeometryOptions()
-        verify.ransac.random_seed = opts.seed  # the default (-1) seeds from the clock
-        if matcher == "exhaustive":
-            pycolmap.match_exhaustive(db_path, verification_options=verify)
-        else:
-            pairing = pycolmap.SequentialPairingOptions()
-            pairing.overlap = opts.seq_overlap
-            pycolmap.match_sequential(db_path, pairing_options=pairing, verification_options=verify)
+        match_features(db_path, matcher, opts.seed, opts.seq_overlap)
         progress("triangulation matching", 1, 1)
         rec = pycolmap.Reconstruction()
         for cam in cameras.values():
