@@ -51,3 +51,18 @@ def _tree_digest(path: Path) -> str:
         st = p.stat()
         h.update(p.read_bytes() + f"{st.st_mode}:{st.st_mtime_ns}".encode())
     return h.hexdigest()
+
+
+def pytest_terminal_summary(terminalreporter) -> None:  # type: ignore[no-untyped-def]
+    """State the suite's peak memory in every run's summary (the suite must stay < 2 GB).
+
+    ``ru_maxrss`` is the peak resident set of this process, and for children the peak of
+    the largest finished child (worker pools, the nerfstudio parser's interpreter).
+    """
+    import resource
+
+    own = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB on Linux
+    child = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    terminalreporter.write_line(
+        f"peak memory: test process {own:.0f} MiB, largest child process {child:.0f} MiB"
+    )

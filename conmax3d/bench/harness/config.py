@@ -30,6 +30,10 @@ VARIANTS = ("clean", "pause", "blur", "exposure")
 SYNTHETIC_PREFIX = "synthetic:"
 
 
+#: Where the trainer's frames come from (see ``BenchConfig.train_from``).
+TRAIN_FROM = ("folder", "memory")
+
+
 @dataclass
 class BenchConfig:
     """What to benchmark.
@@ -77,6 +81,10 @@ class BenchConfig:
         threads: CPU threads for the backend (None: torch's default).
         cache_dir: Selector cache (None: the default cache folder).
         save_renders: Write the test renders as PNG.
+        train_from: ``"folder"``: the picks are written as a COLMAP project and read back
+            through the COLMAP loader before training (bench.harness.train_folder), as a
+            user trains from an exported folder; ``"memory"``: the frames are handed to the
+            trainer directly (how every run before 2026-12-16 was made).
     """
 
     scenes: list[str]
@@ -107,6 +115,7 @@ class BenchConfig:
     threads: int | None = None
     cache_dir: str | None = None
     save_renders: bool = True
+    train_from: str = "folder"
 
     def __post_init__(self) -> None:
         # A single value where a list is expected ("ks = 10") means a list of one.
@@ -166,6 +175,7 @@ class BenchConfig:
                 "originals); use protocol 'holdout' or 'holdout-phases'"
             )
         check_int("variant_seed", self.variant_seed, low=0)
+        check_choice("train_from", self.train_from, TRAIN_FROM)
         self.sfm_options()  # fail on bad SfM options before any work
         check_int("long_side", self.long_side, low=16)
         check_int("select_long_side", self.select_long_side, low=16)

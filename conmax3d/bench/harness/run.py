@@ -116,7 +116,26 @@ def run_settings(config: BenchConfig, backend: Backend, method: str) -> dict[str
         settings["variant_seed"] = config.variant_seed
     if config.sfm:
         settings["sfm"] = jsonable(config.sfm)
+    if config.train_from != "memory":
+        # Only when set, so that runs recorded before the option existed stay valid.
+        settings["train_from"] = config.train_from
+    settings["selector"] = selector_identity(method, config.method_params.get(method))
     return settings
+
+
+def selector_identity(method: str, params: dict[str, Any] | None) -> dict[str, Any]:
+    """The class and every resolved parameter of the selector a method entry runs.
+
+    Part of a run's settings, so that a finished run is not taken for a run of another
+    selector that now has its name, or of the same selector with other defaults.
+    """
+    from conmax3d.registry import SELECTORS
+
+    selector = SELECTORS.create(selector_name(method), **(params or {}))
+    cls = type(selector)
+    is_instance = dataclasses.is_dataclass(selector) and not isinstance(selector, type)
+    fields = dataclasses.asdict(selector) if is_instance else {}  # type: ignore[arg-type]
+    return jsonable({"class": f"{cls.__module__}.{cls.__qualname__}", "params": fields})
 
 
 def _is_done(folder: Path, settings: dict[str, Any]) -> bool:
@@ -213,6 +232,7 @@ def run_bench(
     """
     from conmax3d.bench.harness import oracle  # noqa: F401  (registers the oracle references)
     from conmax3d.bench.harness.scenes import build_bench_scene
+    from conmax3d.bench.harness.train_folder import build_from_folder
     from conmax3d.bench.splat.base import BACKENDS
     from conmax3d.outputs.write import selection_document
     from conmax3d.pipeline.select import select
@@ -278,14 +298,25 @@ def run_bench(
                     test if test is not None else [i for i in range(len(frames)) if i not in chosen]
                 )
                 t0 = time.perf_counter()
-                bscene = build_bench_scene(
-                    vframes,
-                    sel.indices,
-                    test_idx,
-                    long_side=config.long_side,
-                    points=config.points,
-                    max_points=config.max_points,
-                )
+                if config.train_from == "memory":
+                    bscene = build_bench_scene(
+                        vframes,
+                        sel.indices,
+                        test_idx,
+                        long_side=config.long_side,
+                        points=config.points,
+                        max_points=config.max_points,
+                    )
+                else:
+                    bscene = build_from_folder(
+                        vframes,
+                        sel.indices,
+                        test_idx,
+                        root,
+                        long_side=config.long_side,
+                        points=config.points,
+                        max_points=config.max_points,
+                    )
                 t_scene = time.perf_counter() - t0
                 bscene.info.update(scene_extra, **variant_info)
             except ConMax3DError as exc:

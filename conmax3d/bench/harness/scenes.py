@@ -138,6 +138,7 @@ def build_bench_scene(
     min_in_view: float = 0.5,
     max_points: int | None = None,
     seed: int = 0,
+    train_source: tuple[FrameSet, Sequence[int]] | None = None,
 ) -> BenchScene:
     """Assemble the training and test data of one benchmark run.
 
@@ -152,6 +153,11 @@ def build_bench_scene(
             of the scene; points in another world frame are seen by none).
         max_points: Keep at most this many points (a seeded random subset); None: all.
         seed: Seed of that subset.
+        train_source: ``(frames, positions)``: take the training frames, their cameras and
+            the initial points from this frame set instead (the picks written to disk and
+            read back, :mod:`conmax3d.bench.harness.train_folder`), ``positions`` giving
+            each pick of ``train`` there; the size, the bounds and the test views stay
+            ``frames``'.
 
     Returns:
         The scene; ``info["points"]`` says "colmap", "triangulated" or "random" and why.
@@ -178,11 +184,17 @@ def build_bench_scene(
     cams = frames.cameras
     K = _scaled_K(cams.K, frames.size, size)
     c2w = np.asarray(cams.c2w, dtype=np.float64)
+    src, src_train = (frames, train_idx) if train_source is None else train_source
+    src_train = [int(i) for i in src_train]
+    if src.cameras is None or len(src_train) != len(train_idx):
+        raise ValueError("train_source must give a camera for every training frame")
+    train_c2w = np.asarray(src.cameras.c2w, dtype=np.float64)[src_train]
+    train_K = _scaled_K(src.cameras.K, src.size, size)[src_train]
     info: dict[str, Any] = {"size": list(size), "points": "random"}
 
     pts = cols = None
     if points != "random":
-        pts, cols, why = _colmap_points(frames, c2w[train_idx], K[train_idx], size, min_in_view)
+        pts, cols, why = _colmap_points(src, train_c2w, train_K, size, min_in_view)
         info.update(why)
         if pts is None and points == "colmap":
             raise InputError(f"{frames.root}: cannot use COLMAP points: {why['points_reason']}")
@@ -200,21 +212,21 @@ def build_bench_scene(
         nf = np.asarray(cams.near_far, dtype=np.float64)
         near_far = np.array([nf[:, 0].min(), nf[:, 1].max()])
     elif pts is not None:
-        depths = np.concatenate([(pts - c2w[i, :3, 3]) @ c2w[i, :3, 2] for i in train_idx])
+        depths = np.concatenate([(pts - c[:3, 3]) @ c[:3, 2] for c in train_c2w])
         depths = depths[depths > 0]
         if depths.size:
             near_far = np.array([np.percentile(depths, 1), np.percentile(depths, 99)])
     if near_far is None:
-        near_far = _near_far_from_axes(c2w[train_idx])
+        near_far = _near_far_from_axes(train_c2w)
         if near_far is not None:
             info["near_far_source"] = "optical axes (heuristic)"
     if near_far is not None:
         info["near_far"] = [float(v) for v in near_far]
 
     recon = ReconScene(
-        train_images=_load_resized(frames, train_idx, size),
-        train_c2w=c2w[train_idx],
-        train_K=K[train_idx],
+        train_images=_load_resized(src, src_train, size),
+        train_c2w=train_c2w,
+        train_K=train_K,
         test_c2w=c2w[test_idx],
         test_K=K[test_idx],
         points=pts,

@@ -8,6 +8,7 @@ run here when it is registered.
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 import json
 import os
@@ -295,6 +296,12 @@ def test_splat_cpu_tiny(tmp_path: Path) -> None:
     (folder,) = run_bench(cfg, tmp_path / "r")
     metrics = json.loads((folder / "metrics.json").read_text())
     assert np.isfinite(metrics["mean"]["psnr"]) and metrics["mean"]["psnr"] > 5.0
+    info = json.loads((folder / "config.json").read_text())["scene_info"]
+    assert info["train_from"]["layout"].startswith("colmap")
+    # Training from the folder on disk is training on the same data as from memory.
+    (mem,) = run_bench(dataclasses.replace(cfg, train_from="memory"), tmp_path / "m")
+    same = json.loads((mem / "metrics.json").read_text())
+    assert abs(same["mean"]["psnr"] - metrics["mean"]["psnr"]) < 1e-3
 
 
 @dataclass
@@ -330,3 +337,26 @@ def test_failed_runs_and_changed_settings(data_dir: str, tmp_path: Path) -> None
     assert (large / "metrics.json").stat().st_mtime_ns != mtime
     settings = json.loads((large / "config.json").read_text())["settings"]
     assert settings["backend_params"] == {"min_train": 3} and settings["long_side"] == 48
+    assert settings["selector"]["class"].endswith("uniform.UniformSelector")
+    assert settings["train_from"] == "folder"
+    # Runs made from memory are other runs: redone when the config says "folder".
+    memory = dataclasses.replace(cfg, train_from="memory")
+    run_bench(memory, out, backend=RejectingBackend(min_train=3))
+    mtime = (large / "metrics.json").stat().st_mtime_ns
+    assert "train_from" not in json.loads((large / "config.json").read_text())["settings"]
+    run_bench(memory, out, backend=RejectingBackend(min_train=3))
+    assert (large / "metrics.json").stat().st_mtime_ns == mtime  # resumed: nothing redone
+    run_bench(cfg, out, backend=RejectingBackend(min_train=3))
+    assert (large / "metrics.json").stat().st_mtime_ns != mtime
+
+
+def test_a_selector_under_a_reused_name_is_not_resumed() -> None:
+    from conmax3d.bench.harness.run import selector_identity
+
+    a = selector_identity("uniform", None)
+    assert a == selector_identity("uniform", {})
+    assert selector_identity("random", None)["class"] != a["class"]
+    # Another parameter value is another selector, whether given or a new default.
+    assert selector_identity("conmax3d-view", {"view": 2.0}) != selector_identity(
+        "conmax3d-view", None
+    )
