@@ -85,7 +85,10 @@ def _add_select(sub: argparse._SubParsersAction) -> None:
         help="use a generated synthetic scene (works offline on a fresh machine)",
     )
     p.add_argument(
-        "--method", default="conmax3d", help="selector (default conmax3d); see `conmax3d list`"
+        "--method",
+        default="conmax3d",
+        help="selector (default conmax3d: concepts plus pose-free viewpoint; conmax3d-concepts: "
+        "concepts alone); see `conmax3d list`",
     )
     p.add_argument("--seed", type=int, default=0, help="seed of every random choice (default 0)")
     a = p.add_argument_group("-k auto")
@@ -406,7 +409,7 @@ def cmd_list(a: argparse.Namespace) -> int:
     if a.params:
         from conmax3d.params import describe
 
-        print(describe(a.params, SELECTORS.get(a.params)))
+        print(describe(SELECTORS.resolve(a.params), SELECTORS.get(a.params)))
         return 0
     registries = [SELECTORS, SEGMENTERS, EMBEDDERS]
     try:
@@ -417,7 +420,7 @@ def cmd_list(a: argparse.Namespace) -> int:
         registries.append(BACKENDS)
     for n, reg in enumerate(registries):
         try:
-            names = reg.names()
+            names = [*reg.names(), *reg.aliases()]
         except ImportError:
             names = []
         print(("\n" if n else "") + f"{reg.role}s:")

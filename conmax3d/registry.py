@@ -3,7 +3,9 @@
 Implementations register themselves with :meth:`Registry.register` when their module is
 imported; each role's subpackage ``__init__`` imports its (lightweight) modules, and heavy
 dependencies are only imported when a component runs. Callers build components by name
-(``SEGMENTERS.create("felzenszwalb", scale=800)``) and never branch on type.
+(``SEGMENTERS.create("felzenszwalb", scale=800)``) and never branch on type. A renamed
+component keeps its former name as an alias (:meth:`Registry.alias`), so that configs and
+records that name it still resolve.
 """
 
 from __future__ import annotations
@@ -35,18 +37,33 @@ class Registry(Generic[T]):
         self.role = role
         self._package = package
         self._factories: dict[str, Callable[..., T]] = {}
+        self._aliases: dict[str, str] = {}
         self._loaded = False
 
     def register(self, name: str) -> Callable[[Callable[..., T]], Callable[..., T]]:
         """Decorator registering ``factory`` (usually a dataclass) under ``name``."""
 
         def wrap(factory: Callable[..., T]) -> Callable[..., T]:
-            if name in self._factories and self._factories[name] is not factory:
+            if name in self._aliases or (
+                name in self._factories and self._factories[name] is not factory
+            ):
                 raise ValueError(f"{self.role} {name!r} is already registered")
             self._factories[name] = factory
             return factory
 
         return wrap
+
+    def alias(self, name: str, target: str) -> None:
+        """Make ``name`` another name of the registered ``target``.
+
+        The factory is the one of ``target``, so what it builds reports ``target``'s name;
+        :meth:`names` lists ``target`` once and :meth:`aliases` lists ``name``.
+        """
+        if target not in self._factories:
+            raise ValueError(f"{self.role} alias {name!r}: {target!r} is not registered")
+        if name in self._factories or self._aliases.get(name, target) != target:
+            raise ValueError(f"{self.role} {name!r} is already registered")
+        self._aliases[name] = target
 
     def _load(self) -> None:
         if not self._loaded:
@@ -54,22 +71,35 @@ class Registry(Generic[T]):
             importlib.import_module(self._package)
 
     def names(self) -> list[str]:
-        """Registered names, in registration order."""
+        """Registered names, in registration order (aliases not included)."""
         self._load()
         return list(self._factories)
 
-    def get(self, name: str) -> Callable[..., T]:
-        """The factory registered under ``name``; a :class:`UsageError` lists the choices."""
+    def aliases(self) -> dict[str, str]:
+        """Each alias and the name it stands for, in the order they were made."""
         self._load()
+        return dict(self._aliases)
+
+    def resolve(self, name: str) -> str:
+        """The registered name ``name`` stands for (itself unless it is an alias)."""
+        self._load()
+        return self._aliases.get(name, name)
+
+    def get(self, name: str) -> Callable[..., T]:
+        """The factory registered under ``name`` or an alias of it; a :class:`UsageError`
+        lists the choices."""
         try:
-            return self._factories[name]
+            return self._factories[self.resolve(name)]
         except KeyError:
             raise UsageError(
                 f"unknown {self.role} {name!r}: expected one of {', '.join(self._factories)}"
             ) from None
 
     def describe(self, name: str) -> str:
-        """One plain-text line about ``name``: the first sentence of its factory's docstring."""
+        """One plain-text line about ``name``: the first sentence of its factory's docstring,
+        or ``alias of <target>``."""
+        if self.resolve(name) != name:
+            return f"alias of {self.resolve(name)}"
         doc = (self.get(name).__doc__ or "").strip().split("\n\n")[0]
         text = " ".join(doc.split())
         text = re.sub(r"\s*\(see the module docstring\)", "", text)
@@ -87,7 +117,7 @@ class Registry(Generic[T]):
 
     def __contains__(self, name: object) -> bool:
         self._load()
-        return name in self._factories
+        return name in self._factories or name in self._aliases
 
     def __iter__(self) -> Iterator[str]:
         return iter(self.names())

@@ -4,7 +4,7 @@ Usage::
 
     python scripts/prescreen_proximity.py --out prescreen.json [--scenes beer bonsai]
         [--ks 20 40] [--offsets 0 2 4 6] [--variants clean blur exposure pause]
-        [--methods uniform motion conmax3d-view@view=2] [--long-side 320]
+        [--methods uniform motion conmax3d@view=2] [--long-side 320]
 
 For each scene (the cached SfM model of ``scripts/sfm_scene.py``: the frames it saw and its
 registered cameras; nothing is recomputed), each holdout-phases offset (every 8th frame
@@ -49,8 +49,10 @@ METHODS = [
     "sharpness",
     "motion",
     "fvs",
+    # The concept-only selector and the default; the docs' table (made before the 2026-12-16
+    # rename) calls them "conmax3d" and "conmax3d-view".
+    "conmax3d-concepts",
     "conmax3d",
-    "conmax3d-view",
 ]
 
 

@@ -7,6 +7,9 @@
 #   bash scripts/run_dense_parts.sh bonsai bench_results/dense_bonsai
 #
 # Run one scene per process (one core each): the two result folders are summarised apart.
+# The configs predate the 2026-12-16 rename ("conmax3d" there is today's conmax3d-concepts,
+# "conmax3d-view" today's conmax3d): to resume the recorded folders, run from the checkout
+# they ran at (0c0a9f8); today's code would redo every run (docs/benchmarks.md).
 set -euo pipefail
 scene="$1"
 results="$2"

@@ -1,6 +1,7 @@
 """The CLI's small commands and its error contract."""
 
 from conmax3d.cli import main
+from conmax3d.registry import SELECTORS
 
 
 def test_list_shows_every_registry(capsys):
@@ -59,8 +60,12 @@ def test_list_gives_one_plain_line_per_component(capsys):
     assert main(["list"]) == 0
     out = capsys.readouterr().out
     lines = {ln.split()[0]: ln for ln in out.splitlines() if ln.startswith("  ")}
-    for name in ("conmax3d", "uniform", "pcm", "felzenszwalb", "efficientnet"):
+    for name in ("conmax3d", "conmax3d-concepts", "uniform", "pcm", "felzenszwalb"):
         assert len(lines[name].split()) > 3, lines[name]  # the name and a description
+    assert lines["conmax3d-concepts"].split(None, 1)[1] == SELECTORS.describe("conmax3d-concepts")
+    assert "Concept coverage alone" in lines["conmax3d-concepts"]
+    # A former name is listed as what it stands for, not as a second method.
+    assert lines["conmax3d-view"].split() == ["conmax3d-view", "alias", "of", "conmax3d"]
     assert "``" not in out and "see the module docstring" not in out
 
 
@@ -104,10 +109,8 @@ def test_k_auto_needs_a_curve_and_margin_needs_ensure(tmp_path, capsys):
 
 def test_a_selector_warning_is_logged_once(tmp_path, capsys):
     # 20 of the demo's 24 frames exhaust the concept coverage: the fill rule warns.
-    assert (
-        main(["-q", "select", "--demo", "-k", "20", "--no-report", "--out", str(tmp_path / "o")])
-        == 0
-    )
+    args = ["-q", "select", "--demo", "-k", "20", "--method", "conmax3d-concepts", "--no-report"]
+    assert main([*args, "--out", str(tmp_path / "o")]) == 0
     err = capsys.readouterr().err
     assert err.count("concept coverage was exhausted") == 1
     assert "WARNING: concept coverage was exhausted" in err

@@ -3,7 +3,9 @@
 ``tests/same_selection.json`` holds the picks recorded before the issue-15 restructuring
 (``python tests/test_same_selection.py --record`` rewrites it; do that only for an intended
 change of behaviour, and say so in the commit). The demo scene's selection.json is compared
-too, apart from the fields that change from run to run (time, timings, paths).
+too, apart from the fields that change from run to run (time, timings, paths). Issue 12
+renamed the concept-only selector, recorded as ``conmax3d``, to ``conmax3d-concepts`` (the
+records moved with it, unchanged) and added the new default ``conmax3d``'s picks.
 """
 
 from __future__ import annotations
@@ -20,10 +22,20 @@ FIXTURE = Path(__file__).with_name("same_selection.json")
 SCENES = ("fern", "flower", "horns")
 K = 6
 #: Pose-free selectors run on every scene; posed ones need the LLFF poses (the demo has them).
-POSE_FREE = ("conmax3d", "conmax3d-spread", "uniform", "random", "thumbnail", "sharpness")
+POSE_FREE = (
+    "conmax3d",
+    "conmax3d-concepts",
+    "conmax3d-spread",
+    "uniform",
+    "random",
+    "thumbnail",
+    "sharpness",
+)
 #: conmax3d-paper embeds every segment's crop: minutes per scene on 2 cores, so two scenes.
 PAPER_SCENES = ("demo", "fern")
 POSED = ("fvs", "oracle-kmedian", "oracle-test")
+#: The selector of the recorded demo selection.json (the default when it was recorded).
+DEMO_METHOD = "conmax3d-concepts"
 #: Varying fields of selection.json: the clock, the machine's paths and the cache counters.
 VOLATILE = ("created", "timings")
 
@@ -68,7 +80,7 @@ def demo_document(tmp: Path, cache: Path) -> dict[str, Any]:
     import conmax3d
     from conmax3d.sources.synthetic import default_demo_dir
 
-    sel = conmax3d.select(default_demo_dir(cache), 8, cache_dir=cache)
+    sel = conmax3d.select(default_demo_dir(cache), 8, method=DEMO_METHOD, cache_dir=cache)
     sel.save(tmp / "run")
     return stable_document(json.loads((tmp / "run" / "selection.json").read_text()))
 

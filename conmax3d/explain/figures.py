@@ -84,6 +84,7 @@ def coverage_curve(
     ylabel: str,
     picks_coverage: Sequence[float | None] = (),
     title: str = "",
+    label: str = "greedy coverage (best k frames for each k)",
 ) -> None:
     """Covered fraction against k, the chosen k and the k of each level in :data:`LEVELS`.
 
@@ -94,6 +95,7 @@ def coverage_curve(
         ylabel: What the fraction counts.
         picks_coverage: Coverage after each actual pick (shown when it leaves the curve).
         title: Figure title.
+        label: The curve's legend entry.
     """
     fig = _figure(9.0, 4.2)
     ax = fig.add_subplot()
@@ -104,7 +106,7 @@ def coverage_curve(
         np.concatenate([[0.0], curve]),
         color="#1f4e79",
         lw=2,
-        label="greedy coverage (best k frames for each k)",
+        label=label,
         marker="." if n <= 60 else None,
     )
     styles = {0.90: ":", 0.95: "--", 0.99: "-."}

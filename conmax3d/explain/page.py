@@ -155,6 +155,21 @@ class Page:
         auto = run.selection.get("k_auto")
         if auto:
             adv_text = f"k = {auto['k']} was chosen by -k auto: {auto['rule']}. " + adv_text
+        # With several terms the picks follow their sum, so this curve is not the steepest.
+        how, label = (
+            (
+                "along the selector's pick order (each pick is the frame that gains the most "
+                f"in its whole objective, the weighted sum of the {' and '.join(run.terms)} "
+                "terms; past the picks, the frame that covers the most still uncovered)",
+                "coverage along the pick order",
+            )
+            if run.terms
+            else (
+                "for the best k frames found greedily (each step adds the frame that covers "
+                "the most that is still uncovered)",
+                "greedy coverage (best k frames for each k)",
+            )
+        )
         fg.coverage_curve(
             self.fig_dir / "coverage.png",
             full,
@@ -162,6 +177,7 @@ class Page:
             ylabel=ylabel,
             picks_coverage=[p.get("coverage") for p in run.picks],
             title=f"How much of the scene k frames cover ({run.method})",
+            label=label,
         )
         levels = "".join(
             f"<tr><th>{lv:.0%}</th><td class='lvl' data-level='{lv}'>"
@@ -176,10 +192,9 @@ class Page:
             f"<div class='cols'><figure class='fig' style='flex:1 1 700px'>"
             f"<img src='{self.rel('coverage.png')}' alt='coverage curve'>"
             f"<figcaption>Covered {esc(what)}, as a fraction of what all "
-            f"{num(run.pool_size)} candidate frames together cover, for the best k frames "
-            "found greedily (each step adds the frame that covers the most that is still "
-            "uncovered). The red line is the chosen k; where the curve flattens, more frames "
-            "add little. Coverage reaches 100% once every frame's content is covered.</figcaption>"
+            f"{num(run.pool_size)} candidate frames together cover, {esc(how)}. The red line "
+            "is the chosen k; where the curve flattens, more frames add little. Coverage "
+            "reaches 100% once every frame's content is covered.</figcaption>"
             f"</figure><table class='kv' style='margin-top:12px'><tr><th>coverage</th>"
             f"<th>frames needed ({'view coverage' if view is not None else 'curve'})</th></tr>"
             f"{levels}<tr><th>at chosen k</th><td id='coverage-at-k'>{adv.coverage:.1%}</td>"
@@ -240,6 +255,12 @@ class Page:
             if unit
             else ""
         )
+        if run.terms:
+            gain_txt += (
+                " <b>score</b> is its gain in the selector's whole objective (the weighted sum "
+                f"of the {' and '.join(run.terms)} terms), and <b>won by</b> names the term "
+                "that gave the most of it."
+            )
         self.parts.append(
             "<h2 id='picks'>Selected frames, in pick order</h2>"
             f"<p class='cap'>The {len(picks)} frames written to images/ and image_list.txt, "

@@ -70,6 +70,12 @@ class RunData:
         return list(self.selection.get("picks") or [])
 
     @property
+    def terms(self) -> list[str]:
+        """The named terms of the objective the picks were chosen by, in first-seen order
+        (the picks' ``term_gains``); empty for a single-term objective."""
+        return list(dict.fromkeys(t for p in self.picks for t in p.get("term_gains") or {}))
+
+    @property
     def pick_indices(self) -> list[int]:
         return [int(p["index"]) for p in self.picks]
 

@@ -1,6 +1,6 @@
 """Frame selectors: ConMax3D and the baselines, all behind one Protocol."""
 
-from conmax3d.selectors import conmax3d  # noqa: F401  (registers "conmax3d")
+from conmax3d.selectors import conmax3d  # noqa: F401  (registers "conmax3d-concepts")
 from conmax3d.selectors.base import Pick, SelectContext, SelectionResult, Selector
 from conmax3d.selectors.greedy import GreedyStep, greedy_lazy, greedy_naive
 
@@ -14,7 +14,8 @@ __all__ = [
     "greedy_naive",
 ]
 
-# The baselines (each module registers its selector; heavy imports stay inside functions).
+# The default "conmax3d" and the baselines (each module registers its selector; heavy imports
+# stay inside functions).
 from conmax3d.selectors import (  # noqa: F401
     conmax3d_view,
     fvs,

@@ -2,7 +2,9 @@
 
 Segment every frame, embed every segment, cluster the embeddings into concepts, then
 greedily maximise the coverage of (concept, pixel) pairs (see :mod:`.coverage`). Poses
-are never used.
+are never used. Registered as ``conmax3d-concepts`` (the default ``conmax3d`` until
+2026-12-16; the default is now its viewpoint variant, :mod:`.conmax3d_view`), with the
+variants ``conmax3d-paper`` and ``conmax3d-spread``.
 """
 
 from __future__ import annotations
@@ -57,10 +59,10 @@ STRATA = ("none", "order")
 FIRST_RULES = ("coverage", "ends")
 
 
-@SELECTORS.register("conmax3d")
+@SELECTORS.register("conmax3d-concepts")
 @dataclass
 class ConMax3D:
-    """Concept-coverage frame selection (pose-free).
+    """Concept coverage alone, pose-free (the default ``conmax3d`` before 2026-12-16).
 
     Attributes:
         segmenter: Registered segmenter name.
@@ -69,7 +71,8 @@ class ConMax3D:
         embedder_params: Its keyword parameters.
         reduce: Reduction before HDBSCAN (``"pca"`` or ``"none"``).
         dims: Dimensions kept by the reduction.
-        min_cluster_size: HDBSCAN minimum cluster size (default ``max(2, N // 4)``).
+        min_cluster_size: HDBSCAN minimum cluster size (default ``max(2, N // 4)``;
+            ``conmax3d`` caps it at ``concept_cap``).
         min_samples: HDBSCAN ``min_samples``. Default 3, not scikit-learn's
             ``min_cluster_size``, which made far more segments outliers
             (docs/benchmarks.md, "Concept defaults", has the measurements).
@@ -103,7 +106,7 @@ class ConMax3D:
     outliers: str = "discard"
     strata: str = "none"
     first: str = "coverage"
-    name: str = field(default="conmax3d", init=False)
+    name: str = field(default="conmax3d-concepts", init=False)
 
     def __post_init__(self) -> None:
         check_choice("reduce", self.reduce, REDUCTIONS)
@@ -298,9 +301,10 @@ def select_by_coverage(
     steps = greedy_after(
         objective, n_obj, len(pool), seeds, weights=weights, candidates=pool, groups=groups
     )
-    if groups is not None and len(steps) >= min(strata, len(pool)) and strata > 0:
-        # Past the k constrained picks, the curve goes on with the unconstrained greedy
-        # on what is left, so the report's coverage-versus-budget curve covers every k.
+    if groups is not None and len(steps) >= min(strata if strata > 0 else k, len(pool)):
+        # Past the k constrained picks (strata, or a variant's groups: one pick per motion
+        # segment), the curve goes on with the unconstrained concept greedy on what is left,
+        # so the report's coverage-versus-budget curve covers every k.
         taken = [st.item for st in steps]
         steps += greedy_after(items, n_el, len(pool), taken, candidates=pool)[len(taken) :]
     order = [s.item for s in steps]

@@ -1,4 +1,7 @@
-"""``conmax3d-view``: concept coverage plus pose-free viewpoint spread and frame quality.
+"""``conmax3d``, the default: concept coverage plus pose-free viewpoint spread and quality.
+
+Registered as ``conmax3d`` since 2026-12-16 (``conmax3d-view`` before, still an alias; the
+concept term alone is ``conmax3d-concepts``, :class:`conmax3d.selectors.conmax3d.ConMax3D`).
 
 The objective is the weighted sum, through the one greedy engine, of
 
@@ -76,10 +79,11 @@ def is_ordered(descriptors: np.ndarray) -> bool:
     return consecutive < ORDER_RATIO * float(np.median(dist[np.triu_indices(n, 1)]))
 
 
-@SELECTORS.register("conmax3d-view")
+@SELECTORS.register("conmax3d")
 @dataclass
 class ConMax3DView(ConMax3D):
-    """ConMax3D with viewpoint spread, frame quality and near-duplicate suppression.
+    """The default: concept coverage plus pose-free viewpoint spread, frame quality and
+    near-duplicate suppression.
 
     Attributes:
         view: Weight of the ``viewpoint`` term against the concept term (both 1 for the
@@ -114,7 +118,7 @@ class ConMax3DView(ConMax3D):
     thumb_side: int = 128
     spacing: str = "segments"
     motion: str = "keyframe"
-    name: str = field(default="conmax3d-view", init=False)
+    name: str = field(default="conmax3d", init=False)
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -174,6 +178,10 @@ class ConMax3DView(ConMax3D):
             stats=stats,
             timings={"frame quality": t1 - t0, "viewpoint": time.perf_counter() - t1},
         )
+
+
+# Its name until 2026-12-16: old configs, bench records and the benchmark tables use it.
+SELECTORS.alias("conmax3d-view", "conmax3d")
 
 
 @dataclass

@@ -45,18 +45,23 @@ def _type_colour(t: int) -> np.ndarray:
     return np.array(colorsys.hsv_to_rgb(hue, 0.7, 0.85)) * 255
 
 
+#: The selector a synthetic concept run names: its picks are the concept-pixel greedy alone.
+CONCEPTS = "conmax3d-concepts"
+
+
 def make_run(
     out: Path,
     *,
     n_frames: int = 24,
     k: int = 5,
-    method: str = "conmax3d",
+    method: str = CONCEPTS,
     size: tuple[int, int] = (256, 192),
     down: int = 4,
     seed: int = 0,
     emb_dim: int = 32,
 ) -> Path:
-    """Write a run folder for ``method`` ("conmax3d", "fvs", "pcm" or "random") into ``out``."""
+    """Write a run folder for ``method`` (:data:`CONCEPTS`, "fvs", "pcm" or "random") into
+    ``out``."""
     rng = np.random.default_rng(seed)
     W, H = size
     h, w = H // down, W // down
@@ -119,7 +124,7 @@ def make_run(
     ) + rng.normal(0, 0.01, (n_frames, 3))
     k_eff = min(k, n_frames)
     picks: list[dict[str, Any]] = []
-    if method in ("conmax3d", "pcm"):
+    if method in (CONCEPTS, "pcm"):
         chosen = [s.item for s in steps[:k_eff]]
         # The fill rule's frame descriptor: a tiny image (8x8-block means of the thumbnail),
         # a few hundred numbers a frame like the pipeline's mean embeddings; the whole
@@ -209,14 +214,14 @@ def make_run(
     (out / "image_list.txt").write_text("".join(p["name"] + "\n" for p in picks))
     artifacts = {}
     (out / "artifacts").mkdir(exist_ok=True)
-    if method == "conmax3d":
+    if method == CONCEPTS:
         cent = rng.normal(size=(n_concepts, emb_dim))
         emb = np.where(seg_label_a[:, None] >= 0, cent[np.maximum(seg_label_a, 0)], 0)
         emb = emb + rng.normal(0, 0.5, (len(seg_label_a), emb_dim))
         emb /= np.linalg.norm(emb, axis=1, keepdims=True)
         order_a = np.asarray([s.item for s in steps], np.int32)
         np.savez(
-            out / "artifacts" / "conmax3d.npz",
+            out / "artifacts" / f"{CONCEPTS}.npz",
             frame_hw=np.array([H, W]),
             bitmap_hw=np.array([h, w]),
             seg_frame=seg_frame_a,
@@ -230,13 +235,13 @@ def make_run(
             curve_order=order_a,
             curve=np.asarray(curve),
         )
-        artifacts["conmax3d"] = "artifacts/conmax3d.npz"
+        artifacts[CONCEPTS] = f"artifacts/{CONCEPTS}.npz"
     elif method == "fvs":
         np.savez(out / "artifacts" / "fvs.npz", centers=centers)
         artifacts["fvs"] = "artifacts/fvs.npz"
     n_out = int((seg_label_a < 0).sum())
     stats: dict[str, Any] = {}
-    if method == "conmax3d":
+    if method == CONCEPTS:
         stats = {
             "n_segments": len(seg_label_a),
             "n_concepts": n_concepts,
@@ -250,7 +255,7 @@ def make_run(
         "k_requested": k,
         "k": len(picks),
         "params": {"seed": seed}
-        | ({"segmenter": "synthetic", "min_cluster_size": 3} if method == "conmax3d" else {}),
+        | ({"segmenter": "synthetic", "min_cluster_size": 3} if method == CONCEPTS else {}),
         "input": {
             "path": "/data/scene",
             "kind": "images",
@@ -267,7 +272,7 @@ def make_run(
         "picks": picks,
         "stats": stats,
         "timings": {"segment": 1.5, "embed": 2.25, "cluster": 0.5, "select": 0.01, "total": 4.26},
-        "curve": curve if method in ("conmax3d", "pcm") else None,
+        "curve": curve if method in (CONCEPTS, "pcm") else None,
         "artifacts": artifacts,
         "warnings": [],
     }

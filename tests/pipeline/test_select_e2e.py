@@ -9,8 +9,11 @@ import numpy as np
 import pytest
 
 import conmax3d
+from conmax3d.registry import SELECTORS
 
 FAST = {"embedder": "color"}
+#: The ConMax3D family by every name it answers to (the former ``conmax3d-view`` included).
+CONMAX3D_NAMES = [n for n in [*SELECTORS.names(), *SELECTORS.aliases()] if n.startswith("conmax3d")]
 
 
 def check_outputs(out: Path, k: int) -> dict:
@@ -32,8 +35,8 @@ def test_synthetic_scene_end_to_end(tree_digest, synthetic_scene, tmp_path):
     sel = conmax3d.select(synthetic_scene, k=4, params=FAST, cache_dir=tmp_path / "c")
     out = sel.save(tmp_path / "run")
     doc = check_outputs(out, 4)
-    gains = [p["gain"] for p in doc["picks"] if not p["filled"]]
-    assert gains == sorted(gains, reverse=True)  # submodular: marginal gains never grow
+    assert doc["method"] == "conmax3d" and doc["params"]["concept_cap"] == 16  # the default
+    assert all(p["term"] in ("concepts", "viewpoint") for p in doc["picks"])
     cov = [p["coverage"] for p in doc["picks"]]
     assert cov == sorted(cov) and 0 < cov[-1] <= 1
     assert doc["stats"]["n_concepts"] >= 1
@@ -46,9 +49,9 @@ def test_synthetic_scene_end_to_end(tree_digest, synthetic_scene, tmp_path):
     again = conmax3d.select(synthetic_scene, k=4, params=FAST, cache_dir=tmp_path / "c")
     assert again.indices == sel.indices
     assert again.result.stats["cache_misses"] == 0 and again.result.stats["cache_hits"] > 0
-    # another k reuses masks and embeddings; its first picks are the same (greedy prefix)
+    # another k reuses masks and embeddings (its picks may differ: k sets the motion segments)
     more = conmax3d.select(synthetic_scene, k=6, params=FAST, cache_dir=tmp_path / "c")
-    assert more.indices[:4] == sel.indices and more.result.stats["cache_misses"] == 0
+    assert len(set(more.indices)) == 6 and more.result.stats["cache_misses"] == 0
     assert tree_digest(synthetic_scene) == before
 
 
@@ -95,7 +98,13 @@ def test_beer_video(shared_data, tmp_path):
     assert again.indices == sel.indices
 
 
-@pytest.mark.parametrize("method", ["conmax3d", "conmax3d-paper"])
+def test_every_conmax3d_name_is_smoked():
+    assert {"conmax3d", "conmax3d-concepts", "conmax3d-paper", "conmax3d-view"} <= set(
+        CONMAX3D_NAMES
+    )
+
+
+@pytest.mark.parametrize("method", CONMAX3D_NAMES)
 def test_conmax3d_variants_smoke(method, synthetic_scene, tmp_path):
     sel = conmax3d.select(
         synthetic_scene,
@@ -104,4 +113,5 @@ def test_conmax3d_variants_smoke(method, synthetic_scene, tmp_path):
         params={**FAST, "embedder_params": {}},
         cache_dir=tmp_path / "c",
     )
-    assert len(set(sel.indices)) == 3 and sel.result.method == method
+    # An alias runs the selector it names, and selection.json says which one ran.
+    assert len(set(sel.indices)) == 3 and sel.result.method == SELECTORS.resolve(method)

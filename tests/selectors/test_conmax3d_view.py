@@ -1,4 +1,5 @@
-"""``conmax3d-view``: order detection, the unordered fallback, terms per pick, the concept cap."""
+"""``conmax3d`` (formerly ``conmax3d-view``, the default): order detection, the unordered
+fallback, terms per pick, the concept cap, its names."""
 
 import numpy as np
 import pytest
@@ -26,6 +27,22 @@ def _walk(n: int, seed: int = 0, pause: int = 0) -> np.ndarray:
     if pause:
         crops = crops[: n // 2] + [crops[n // 2]] * pause + crops[n // 2 :]
     return np.stack(crops).astype(np.float32)
+
+
+def test_the_default_name_is_the_view_objective_and_its_former_name_an_alias():
+    from conmax3d.pipeline.select import select
+    from conmax3d.registry import SELECTORS
+    from conmax3d.selectors.conmax3d import ConMax3D
+
+    assert SELECTORS.get("conmax3d") is ConMax3DView
+    assert SELECTORS.get("conmax3d-view") is ConMax3DView
+    assert SELECTORS.get("conmax3d-concepts") is ConMax3D
+    assert SELECTORS.aliases()["conmax3d-view"] == "conmax3d"
+    assert "conmax3d-view" not in SELECTORS.names() and "conmax3d-view" in SELECTORS
+    # What ran is named by the selector, whichever name built it.
+    assert SELECTORS.create("conmax3d-view").name == "conmax3d"
+    assert ConMax3DView().motion == "keyframe" and ConMax3D().name == "conmax3d-concepts"
+    assert select.__kwdefaults__["method"] == "conmax3d"
 
 
 def test_capped_min_cluster_size():
@@ -65,17 +82,17 @@ def test_selector_records_terms_and_params(synthetic_scene, tmp_path):
     sel = conmax3d.select(
         synthetic_scene,
         4,
-        method="conmax3d-view",
+        method="conmax3d",
         params={"embedder": "color", "dims": 4},
         cache_dir=tmp_path,
     )
     r = sel.result
-    assert r.method == "conmax3d-view"
+    assert r.method == "conmax3d"
     assert len(r.picks) == 4 and len(set(r.indices)) == 4
     assert {"concepts", "viewpoint"} <= set(r.picks[0].term_gains)
     assert all(p.term in {"concepts", "viewpoint", None} for p in r.picks)
     assert r.params["view"] == 1.0 and r.params["concept_cap"] == 16
-    assert r.stats["viewpoint_distance"] in {"cumulative image motion", "appearance"}
+    assert r.stats["viewpoint_distance"] in {"keyframe image motion", "appearance"}
     data = selection_document(sel)
     assert data["picks"][0]["term"] in {"concepts", "viewpoint"}
     assert set(data["picks"][0]["term_gains"]) == {"concepts", "viewpoint"}
@@ -92,7 +109,7 @@ def test_view_weight_zero_is_concepts_with_the_cap(synthetic_scene, tmp_path):
     b = conmax3d.select(
         synthetic_scene,
         3,
-        method="conmax3d",
+        method="conmax3d-concepts",
         params={**params, "min_cluster_size": 3},
         cache_dir=tmp_path,
     )

@@ -223,6 +223,7 @@ def summarize(
         raise InputError(f"{root}: no finished benchmark runs (metrics.json) found")
     preferred = methods_order or [
         "conmax3d",
+        "conmax3d-concepts",
         "pcm",
         "fvs",
         "random",
