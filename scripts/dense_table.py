@@ -11,6 +11,14 @@ runs, and the PSNR difference to ``uniform`` of the same scene, variant and k (m
 the same trainer seeds where uniform has them). Also the mean training time per run. Runs
 still in progress or failed (no ``metrics.json``) are left out, so a partial table is
 honest about what it holds.
+
+The SfM of a pose-free scene is not repeatable to the point (docs/benchmarks.md, "SfM of the
+dense scenes"), so runs made on two builds of its model are told apart: by the model's
+fingerprint where the record has one (``scene_info.sfm.model_fingerprint``), else by its
+initial point count. The "SfM model" column names the builds a cell's runs used, and the
+difference to uniform is taken against uniform runs on the same build (on the same trainer
+seeds where there are some); a cell with no such uniform run is marked ``*`` and compared
+with every uniform run of its scene.
 """
 
 from __future__ import annotations
@@ -31,14 +39,25 @@ def load(folders: list[Path]) -> dict[tuple[str, int, str], list[dict]]:
             timings = json.loads((metrics.parent / "timings.json").read_text())
             scene = metrics.parents[3].name
             info = run["run"]
+            config = json.loads((metrics.parent / "config.json").read_text())
             cells[(scene, int(info["k"]), str(info["method"]))].append(
                 {
                     **run["mean"],
+                    "model": model_id(config.get("scene_info", {})),
                     "trainer_seed": info["trainer_seed"],
                     "train_s": timings.get("backend_train", float("nan")),
                 }
             )
     return cells
+
+
+def model_id(scene_info: dict) -> str:
+    """Which build of the scene's model a run trained on (see the module docstring)."""
+    fingerprint = scene_info.get("sfm", {}).get("model_fingerprint")
+    if fingerprint:
+        return str(fingerprint)[:8]
+    n = scene_info.get("n_points")
+    return f"{n:,} pts" if n is not None else "-"
 
 
 def fmt(values: list[float], digits: int) -> str:
@@ -51,24 +70,29 @@ def fmt(values: list[float], digits: int) -> str:
 def table(cells: dict[tuple[str, int, str], list[dict]], rename: dict[str, str]) -> str:
     lines = [
         "| scene | k | method | runs | PSNR↑ | SSIM↑ | LPIPS-alex↓ | ΔPSNR vs uniform "
-        "| train s/run |",
-        "|---|---:|---|---:|---:|---:|---:|---:|---:|",
+        "| SfM model | train s/run |",
+        "|---|---:|---|---:|---:|---:|---:|---:|---|---:|",
     ]
     for scene, k, method in sorted(cells, key=lambda c: (c[0], c[1], c[2] != "uniform", c[2])):
         runs = cells[(scene, k, method)]
         base = cells.get((scene, k, "uniform"), [])
         diff = "–"
         if base and method != "uniform":
+            models = {r["model"] for r in runs}
             seeds = {r["trainer_seed"] for r in runs}
-            same = [r["psnr"] for r in base if r["trainer_seed"] in seeds] or [
-                r["psnr"] for r in base
+            built = [r for r in base if r["model"] in models]
+            same = [r["psnr"] for r in built if r["trainer_seed"] in seeds] or [
+                r["psnr"] for r in built
             ]
-            diff = f"{np.mean([r['psnr'] for r in runs]) - np.mean(same):+.2f}"
+            mark = "" if same else "*"
+            same = same or [r["psnr"] for r in base]
+            diff = f"{np.mean([r['psnr'] for r in runs]) - np.mean(same):+.2f}{mark}"
         lines.append(
             f"| {_label(scene, rename)} | {k} | {method} | {len(runs)} "
             f"| {fmt([r['psnr'] for r in runs], 2)} "
             f"| {fmt([r['ssim'] for r in runs], 3)} | {fmt([r['lpips_alex'] for r in runs], 3)} "
-            f"| {diff} | {np.mean([r['train_s'] for r in runs]):.0f} |"
+            f"| {diff} | {' / '.join(sorted({r['model'] for r in runs}))} "
+            f"| {np.mean([r['train_s'] for r in runs]):.0f} |"
         )
     return "\n".join(lines)
 

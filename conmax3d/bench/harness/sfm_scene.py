@@ -24,7 +24,7 @@ import numpy as np
 
 from conmax3d.errors import InputError, check_float, check_int
 from conmax3d.progress import ProgressCallback, no_progress
-from conmax3d.sources.base import Cameras, FrameSet
+from conmax3d.sources.base import Cameras, FrameSet, file_sha256
 
 if TYPE_CHECKING:
     from conmax3d.selectors.sfm import SfMOptions
@@ -182,6 +182,9 @@ def attach_sfm(
         **{k: run.get(k) for k in ("seconds", "cached", "matcher", "model_sizes", "n_models")},
         "workspace": str(workspace),
     }
+    if (model / "points3D.bin").is_file():
+        # pycolmap does not build the same model twice: records say which build they used.
+        info["model_fingerprint"] = file_sha256(model / "points3D.bin")[:16]
     if n_reg < opts.min_registered * n:
         raise InputError(
             f"{frames.root}: structure-from-motion registered {n_reg} of {n} frames "

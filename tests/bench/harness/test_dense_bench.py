@@ -147,6 +147,7 @@ def test_scene_from_sfm_and_bad_scenes(shared_data: Path, tmp_path: Path) -> Non
     run_cfg = json.loads((folders[2] / "config.json").read_text())
     sfm = run_cfg["scene_info"]["sfm"]
     assert sfm["n_frames"] == 12 and sfm["n_registered"] >= 10
+    assert len(sfm["model_fingerprint"]) == 16  # which build of the model the run used
     assert run_cfg["scene_info"]["points"] == "colmap"  # the SfM points initialise training
     assert run_cfg["n_train"] + run_cfg["n_test"] <= sfm["n_registered"]
     # Resumed with other settings: the SfM model is reused, not recomputed.
