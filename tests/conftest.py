@@ -53,16 +53,30 @@ def _tree_digest(path: Path) -> str:
     return h.hexdigest()
 
 
+_CHILD_PEAK: dict[str, object] = {"mib": 0.0, "test": None}
+
+
+def pytest_runtest_teardown(item) -> None:  # type: ignore[no-untyped-def]
+    """Remember the test after which the largest child process's peak first rose."""
+    import resource
+
+    child = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    if child > float(_CHILD_PEAK["mib"]):  # type: ignore[arg-type]
+        _CHILD_PEAK.update(mib=child, test=item.nodeid)
+
+
 def pytest_terminal_summary(terminalreporter) -> None:  # type: ignore[no-untyped-def]
     """State the suite's peak memory in every run's summary (the suite must stay < 2 GB).
 
     ``ru_maxrss`` is the peak resident set of this process, and for children the peak of
-    the largest finished child (worker pools, the nerfstudio parser's interpreter).
+    the largest finished child (worker pools, the nerfstudio parser's interpreter, the
+    rasterizer's compiler), with the test it ran in.
     """
     import resource
 
     own = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB on Linux
     child = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    where = f" (in {_CHILD_PEAK['test']})" if _CHILD_PEAK["test"] else ""
     terminalreporter.write_line(
-        f"peak memory: test process {own:.0f} MiB, largest child process {child:.0f} MiB"
+        f"peak memory: test process {own:.0f} MiB, largest child process {child:.0f} MiB{where}"
     )
