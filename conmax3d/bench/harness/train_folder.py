@@ -17,7 +17,6 @@ no tracks: they initialise the Gaussians, nothing else reads them.
 
 from __future__ import annotations
 
-import logging
 import shutil
 from collections.abc import Sequence
 from pathlib import Path
@@ -31,8 +30,6 @@ from conmax3d.sources.imageio import probe_size
 
 if TYPE_CHECKING:
     from conmax3d.bench.harness.scenes import BenchScene
-
-log = logging.getLogger(__name__)
 
 #: Largest camera difference the round trip may leave (pose entries, pixels of K). COLMAP
 #: stores a unit quaternion, so a pose whose rotation is not exactly one (a transforms.json
