@@ -26,7 +26,8 @@ def appearance_descriptors(thumbs: np.ndarray, size: tuple[int, int] = (32, 24))
     Their dot product is the normalised cross-correlation of two frames, which falls off
     as the camera moves: a viewpoint proxy that needs no poses. Frames are converted a
     block at a time (each frame's numbers do not depend on the others), so the float64
-    copy of the thumbnails, 24 times their bytes, is never made for the whole set.
+    copy of the thumbnails, 24 times their bytes, is never made for the whole set. Grey
+    frames ``(N, H, W)`` give exactly what their three-channel copies give.
     """
     n, big_h, big_w = thumbs.shape[:3]
     w, h = min(size[0], big_w), min(size[1], big_h)
@@ -34,7 +35,9 @@ def appearance_descriptors(thumbs: np.ndarray, size: tuple[int, int] = (32, 24))
     out = np.empty((n, w * h), np.float64)
     for a in range(0, n, _BLOCK):
         b = min(n, a + _BLOCK)
-        grey = thumbs[a:b, : h * sy, : w * sx].astype(np.float64).mean(axis=3)
+        block = thumbs[a:b, : h * sy, : w * sx].astype(np.float64)
+        # x * 3 / 3 rounds exactly as the mean of three equal channels, (x + x + x) / 3.
+        grey = block.mean(axis=3) if block.ndim == 4 else block * 3.0 / 3.0
         small = grey.reshape(b - a, h, sy, w, sx).mean(axis=(2, 4)).reshape(b - a, -1)
         small -= small.mean(axis=1, keepdims=True)
         out[a:b] = small / np.maximum(np.linalg.norm(small, axis=1, keepdims=True), 1e-12)

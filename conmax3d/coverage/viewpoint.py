@@ -31,6 +31,12 @@ motion (half the motion to its two neighbours) in order, and ``1 / size`` of its
 near-duplicate group without order, so that a pause of many frames weighs no more than one
 frame: a pause does not attract picks. :func:`duplicate_groups` gives the groups the
 greedy may take at most one frame from.
+
+Along a capture the distance is ``|m_i - m_j|`` for a non-decreasing coordinate ``m``, so
+the ``path_*`` functions work from ``m`` itself: a frame's neighbours within a radius, or
+its nearest frames, are a contiguous run of positions found by binary search, and nothing
+of size ``N x N`` is built (a 5,400-frame video would need 233 MB per such matrix). They
+give exactly what the dense functions give on :func:`motion_distances` (tested).
 """
 
 from __future__ import annotations
@@ -153,6 +159,101 @@ def viewpoint_elements(
         hit = dist[:, s][:, None] <= r[None, :]  # (N, L)
         j, lvl = np.nonzero(hit)
         base = (j.astype(np.int64) * n_l + lvl) * n_q
+        q = np.arange(int(levels[s]) + 1, dtype=np.int64)
+        items.append(np.sort((base[:, None] + q[None, :]).reshape(-1)))
+    w = np.repeat(np.asarray(weights, dtype=np.float64), n_l * n_q) / (n_l * n_q)
+    return items, n * n_l * n_q, w
+
+
+def _check_path(coordinate: np.ndarray) -> np.ndarray:
+    m = np.asarray(coordinate, dtype=np.float64)
+    if m.ndim != 1 or (len(m) > 1 and bool(np.any(np.diff(m) < 0))):
+        raise ValueError("expected a non-decreasing motion coordinate of shape (N,)")
+    return m
+
+
+def _pad(m: np.ndarray, radius: float) -> float:
+    """A margin above the rounding of ``m[i] +- radius``, so that a binary search never
+    leaves out a frame that the exact test ``|m_j - m_i| <= radius`` keeps."""
+    scale = float(np.abs(m).max()) + radius if len(m) else 0.0
+    return 8 * float(np.finfo(np.float64).eps) * scale
+
+
+def path_steps(coordinate: np.ndarray) -> np.ndarray:
+    """``(N - 1,)`` distances between consecutive frames (``diag(dist, 1)``)."""
+    m = _check_path(coordinate)
+    return np.abs(m[:-1] - m[1:])
+
+
+def path_duplicate_groups(coordinate: np.ndarray, eps: float) -> np.ndarray:
+    """:func:`duplicate_groups` of ``motion_distances(coordinate)`` in capture order."""
+    steps = path_steps(coordinate)
+    g = np.arange(len(steps) + 1)
+    for i in range(1, len(g)):
+        if steps[i - 1] <= eps:
+            g[i] = g[i - 1]
+    return g
+
+
+def path_frame_weights(coordinate: np.ndarray, groups: np.ndarray) -> np.ndarray:
+    """:func:`frame_weights` of ``motion_distances(coordinate)`` in capture order."""
+    steps = path_steps(coordinate)
+    if len(steps):
+        w = 0.5 * (np.concatenate([[0.0], steps]) + np.concatenate([steps, [0.0]]))
+        if w.sum() > 0:
+            return w / w.sum()
+    return frame_weights(np.zeros((len(groups), len(groups))), groups, ordered=False)
+
+
+def path_neighbours(coordinate: np.ndarray, count: int) -> list[np.ndarray]:
+    """Each frame's ``count`` nearest frames along the path, itself included.
+
+    The same frames as ``np.argsort(motion_distances(m), axis=1, kind="stable")[:, :count]``
+    (ties to the lower index), in that order, from a window of positions: the values of
+    the ``count`` smallest distances lie within ``count`` positions on either side, and
+    every frame at most that far away lies in one contiguous run.
+    """
+    m = _check_path(coordinate)
+    n = len(m)
+    count = min(check_int("count", count, low=1), n)
+    pad = _pad(m, 0.0)
+    out = []
+    for i in range(n):
+        near = np.abs(m[max(0, i - count) : i + count + 1] - m[i])
+        cut = float(np.partition(near, count - 1)[count - 1]) + pad
+        lo = int(np.searchsorted(m, m[i] - cut, "left"))
+        hi = int(np.searchsorted(m, m[i] + cut, "right"))
+        d = np.abs(m[lo:hi] - m[i])
+        out.append(lo + np.argsort(d, kind="stable")[:count])
+    return out
+
+
+def path_elements(
+    coordinate: np.ndarray,
+    k: int,
+    weights: np.ndarray,
+    levels: np.ndarray,
+    *,
+    radii: tuple[float, ...] = RADII,
+    n_quality: int = len(QUALITY_THRESHOLDS) + 1,
+) -> tuple[list[np.ndarray], int, np.ndarray]:
+    """:func:`viewpoint_elements` of ``motion_distances(coordinate)`` (default unit)."""
+    m = _check_path(coordinate)
+    n = check_int("frames", len(m), low=1)
+    k = check_int("k", k, low=1)
+    n_l, n_q = len(radii), n_quality
+    extent = float(np.abs(m[0] - m[-1]))
+    r = np.asarray(radii, dtype=np.float64) * (extent / k)
+    if extent <= 0:
+        r = np.zeros_like(r)
+    reach = float(r[-1]) + _pad(m, float(r[-1]))
+    items = []
+    for s in range(n):
+        lo = int(np.searchsorted(m, m[s] - reach, "left"))
+        hi = int(np.searchsorted(m, m[s] + reach, "right"))
+        hit = np.abs(m[lo:hi] - m[s])[:, None] <= r[None, :]  # as the dense test, exactly
+        j, lvl = np.nonzero(hit)
+        base = ((lo + j).astype(np.int64) * n_l + lvl) * n_q
         q = np.arange(int(levels[s]) + 1, dtype=np.int64)
         items.append(np.sort((base[:, None] + q[None, :]).reshape(-1)))
     w = np.repeat(np.asarray(weights, dtype=np.float64), n_l * n_q) / (n_l * n_q)

@@ -13,20 +13,25 @@ relative to the median over each frame's viewpoint neighbours (:func:`relative_q
   beyond what the neighbours clip.
 
 The quality of a frame is the product, in ``[0, 1]`` (1: as good as its neighbours).
+
+:func:`measure_frames` caches each frame's measures by its content, so that another ``k``
+decodes nothing, and measures the missing frames on every core.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from conmax3d.cache import Cache, cached
 from conmax3d.features.motion import grey_thumbnail
-from conmax3d.progress import ProgressCallback, no_progress, track
+from conmax3d.progress import ProgressCallback, no_progress
 
 if TYPE_CHECKING:
+    from conmax3d.parallel import Executor
     from conmax3d.sources.base import FrameSet
 
 _LUMA = np.array([0.299, 0.587, 0.114])
@@ -74,28 +79,112 @@ class FrameMeasures:
     clipped: np.ndarray
 
 
+#: Version of the ``frame_measures`` cache entries (bump when a measure changes).
+MEASURES_VERSION = 1
+#: Cache namespace of the per-frame measures.
+NAMESPACE = "frame_measures"
+STAGE = "frame quality"
+
+
+def measure_image(image: np.ndarray, thumb_side: int = 128) -> dict[str, np.ndarray]:
+    """One decoded frame's measures, as the arrays of its cache entry."""
+    b, c = exposure_stats(image)
+    return {
+        "thumb": grey_thumbnail(image, thumb_side),
+        "sharpness": np.array(laplacian_variance(image)),
+        "brightness": np.array(b),
+        "clipped": np.array(c),
+    }
+
+
+@dataclass
+class MeasureShared:
+    """What every frame's measuring task needs (sent to each worker once)."""
+
+    frames: FrameSet
+    thumb_side: int
+    cache: Cache | None
+
+
+def measures_key(frames: FrameSet, i: int, thumb_side: int) -> dict[str, Any]:
+    """Cache key of frame ``i``'s measures: its content, the working size, the thumbnail."""
+    return {
+        "v": MEASURES_VERSION,
+        "frame": frames.content_hash(i),
+        "size": list(frames.size),
+        "thumb_side": thumb_side,
+    }
+
+
+def measure_task(shared: MeasureShared, i: int) -> dict[str, np.ndarray]:
+    """Decode and measure frame ``i`` through the cache (runs in a worker)."""
+    return cached(
+        shared.cache,
+        NAMESPACE,
+        measures_key(shared.frames, i, shared.thumb_side),
+        lambda: measure_image(shared.frames.load(i), shared.thumb_side),
+    )
+
+
 def measure_frames(
     frames: FrameSet,
     indices: Sequence[int],
     *,
     thumb_side: int = 128,
+    cache: Cache | None = None,
+    executor: Executor | str | None = None,
     progress: ProgressCallback = no_progress,
 ) -> FrameMeasures:
-    """Decode each frame of ``indices`` once and measure it."""
-    thumbs, sharp, bright, clip = [], [], [], []
-    for i in track(list(indices), "frame quality", len(indices), progress):
-        img = frames.load(i)
-        thumbs.append(grey_thumbnail(img, thumb_side))
-        sharp.append(laplacian_variance(img))
-        b, c = exposure_stats(img)
-        bright.append(b)
-        clip.append(c)
-    h, w = thumbs[0].shape if thumbs else (8, 8)
+    """Measure each frame of ``indices``, through the cache.
+
+    Cached frames are read here; the others are decoded and measured by ``executor``
+    (default: ``local``, one process per core), each frame once. The result does not
+    depend on the executor or on what was cached.
+    """
+    from conmax3d.parallel import make_executor
+
+    idx = [int(i) for i in indices]
+    rows: dict[int, dict[str, np.ndarray]] = {}
+    todo = []
+    progress(STAGE, 0, len(idx))
+    for i in idx:
+        found = None
+        if cache is not None:
+            found = cache.load(NAMESPACE, measures_key(frames, i, thumb_side))
+            cache.hits += found is not None
+            cache.misses += found is None
+        if found is None:
+            todo.append(i)
+        else:
+            rows[i] = found
+
+    def collect(pos: int, r: dict[str, np.ndarray]) -> None:
+        rows[todo[pos]] = r
+        progress(STAGE, len(rows), len(idx))
+
+    if todo:
+        make_executor(executor).map(
+            measure_task,
+            MeasureShared(frames, thumb_side, cache),
+            todo,
+            on_result=collect,
+            label=lambda i: f"frame {frames.records[i].name}",
+        )
+    progress(STAGE, len(idx), len(idx))
+    if not idx:
+        return FrameMeasures(
+            thumbs=np.zeros((0, 8, 8), np.float32),
+            sharpness=np.zeros(0),
+            brightness=np.zeros(0),
+            clipped=np.zeros(0),
+        )
+    thumbs = np.stack([rows[i]["thumb"] for i in idx]).astype(np.float32, copy=False)
     return FrameMeasures(
-        thumbs=np.stack(thumbs) if thumbs else np.zeros((0, h, w), np.float32),
-        sharpness=np.asarray(sharp, dtype=np.float64),
-        brightness=np.asarray(bright, dtype=np.float64),
-        clipped=np.asarray(clip, dtype=np.float64),
+        thumbs=thumbs,
+        **{
+            name: np.array([float(rows[i][name]) for i in idx], dtype=np.float64)
+            for name in ("sharpness", "brightness", "clipped")
+        },
     )
 
 

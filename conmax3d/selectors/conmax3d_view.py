@@ -23,12 +23,15 @@ captures", the pose-proximity pre-screen) has the measurements behind the defaul
 
 from __future__ import annotations
 
+import hashlib
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from conmax3d.cache import cached
 from conmax3d.coverage.objective import Term
 from conmax3d.coverage.spread import appearance_descriptors
 from conmax3d.coverage.viewpoint import (
@@ -36,6 +39,11 @@ from conmax3d.coverage.viewpoint import (
     duplicate_groups,
     frame_weights,
     motion_distances,
+    path_duplicate_groups,
+    path_elements,
+    path_frame_weights,
+    path_neighbours,
+    path_steps,
     quality_levels,
     quantile_unit,
     viewpoint_elements,
@@ -61,6 +69,13 @@ ORDER_RATIO = 0.8
 #: Frames whose viewpoint neighbours set the reference for relative quality.
 QUALITY_NEIGHBOURS = 9
 
+#: Version of the cached motion coordinate (bump when the motion estimate changes).
+MOTION_VERSION = 1
+
+#: Above this many frames, :func:`is_ordered` takes its median over the pairs of this many
+#: evenly spaced frames (all ``N**2 / 2`` pairs would be 117 MB at 5,400 frames).
+ORDER_SAMPLE = 2048
+
 
 def capped_min_cluster_size(n_frames: int, cap: int) -> int:
     """``max(2, min(n_frames // 4, cap))``: the paper's rule up to ``cap`` frames."""
@@ -70,13 +85,21 @@ def capped_min_cluster_size(n_frames: int, cap: int) -> int:
 def is_ordered(descriptors: np.ndarray) -> bool:
     """Whether the frames' order follows the camera path: consecutive frames are closer in
     appearance than :data:`ORDER_RATIO` times the median distance between any two frames
-    (a shuffled set has a ratio near 1; bonsai's walk-around photos 0.58, 7 degrees apart)."""
+    (a shuffled set has a ratio near 1; bonsai's walk-around photos 0.58, 7 degrees apart).
+    Above :data:`ORDER_SAMPLE` frames, both medians come from that many evenly spaced
+    frames' pairs and every consecutive pair, so memory stays linear in ``N``."""
     n = len(descriptors)
     if n < 3:
         return True
-    dist = appearance_distances(descriptors)
-    consecutive = float(np.median(np.diag(dist, 1)))
-    return consecutive < ORDER_RATIO * float(np.median(dist[np.triu_indices(n, 1)]))
+    if n <= ORDER_SAMPLE:
+        dist = appearance_distances(descriptors)
+        consecutive = float(np.median(np.diag(dist, 1)))
+        return consecutive < ORDER_RATIO * float(np.median(dist[np.triu_indices(n, 1)]))
+    d = np.asarray(descriptors, dtype=np.float64)
+    ncc = np.einsum("ij,ij->i", d[:-1], d[1:])
+    consecutive = float(np.median(np.sqrt(np.clip(2.0 - 2.0 * ncc, 0.0, None))))
+    sample = appearance_distances(d[np.linspace(0, n - 1, ORDER_SAMPLE).round().astype(int)])
+    return consecutive < ORDER_RATIO * float(np.median(sample[np.triu_indices(ORDER_SAMPLE, 1)]))
 
 
 @SELECTORS.register("conmax3d")
@@ -139,24 +162,49 @@ class ConMax3DView(ConMax3D):
         t0 = time.perf_counter()
         n = len(frames)
         pool = ctx.pool_indices(n)
-        m = measure_frames(frames, pool, thumb_side=self.thumb_side, progress=ctx.progress)
+        m = measure_frames(
+            frames,
+            pool,
+            thumb_side=self.thumb_side,
+            cache=ctx.cache,
+            executor=ctx.executor,
+            progress=ctx.progress,
+        )
         t1 = time.perf_counter()
+        key = {
+            "v": MOTION_VERSION,
+            "motion": self.motion,
+            "size": list(frames.size),
+            "thumb_side": self.thumb_side,
+            "frames": hashlib.sha256(
+                "".join(frames.content_hash(i) for i in pool).encode()
+            ).hexdigest(),
+        }
+
+        def coordinate_of(thumbs: np.ndarray) -> np.ndarray:
+            # The coordinate is sequential (each frame against a reference): the one
+            # per-pool step another k would redo, so it is cached with the pool's frames.
+            return cached(
+                ctx.cache,
+                "view_motion",
+                key,
+                lambda: {"coordinate": motion_coordinate(thumbs, self.motion)},
+            )["coordinate"]
+
         geo = viewpoint_geometry(
-            m.thumbs, order=self.order, duplicate=self.duplicate, motion=self.motion
+            m.thumbs, order=self.order, duplicate=self.duplicate, coordinate_of=coordinate_of
         )
         quality = None
         levels = np.zeros(len(pool), np.int64)
         if self.quality and len(pool):
-            nearest = np.argsort(geo.dist, axis=1, kind="stable")[:, :QUALITY_NEIGHBOURS]
-            quality = relative_quality(m, list(nearest))
+            quality = relative_quality(m, geo.neighbours(QUALITY_NEIGHBOURS))
             levels = quality_levels(quality)
-        unit = None if geo.ordered else quantile_unit(geo.dist, k)
-        view_items, n_view, w_view = viewpoint_elements(geo.dist, k, geo.weights, levels, unit=unit)
+        view_items, n_view, w_view = geo.elements(k, levels)
         local_groups = geo.groups
         ordered = geo.ordered
         if ordered and self.spacing == "segments" and len(pool):
             local_groups = np.zeros(len(pool), dtype=np.int64)
-            for g, seg in enumerate(motion_segments(geo.dist[0], k)):
+            for g, seg in enumerate(motion_segments(geo.from_first(), k)):
                 local_groups[seg] = g
         items = [np.zeros(0, np.int64) for _ in range(n)]
         for j, i in enumerate(pool):
@@ -188,21 +236,66 @@ SELECTORS.alias("conmax3d-view", "conmax3d")
 class ViewGeometry:
     """A pool's pose-free viewpoint geometry (pool positions).
 
+    In capture order the distance is ``|m_i - m_j|`` along the motion coordinate ``m``,
+    kept as ``m`` alone (the ``path_*`` functions of :mod:`conmax3d.coverage.viewpoint`, so
+    memory grows with ``N``, not ``N**2``); without order it is the dense appearance
+    distance matrix.
+
     Attributes:
-        dist: ``(n, n)`` viewpoint distances.
-        ordered: Whether ``dist`` is the cumulative image motion (else appearance).
+        ordered: Whether the distance is the image motion along the capture.
         groups: ``(n,)`` near-duplicate group of each frame.
         weights: ``(n,)`` frame weights of the viewpoint term (sum 1).
+        coordinate: ``(n,)`` non-decreasing motion coordinate (ordered), else None.
+        appearance: ``(n, n)`` appearance distances (unordered), else None.
     """
 
-    dist: np.ndarray
     ordered: bool
     groups: np.ndarray
     weights: np.ndarray
+    coordinate: np.ndarray | None = None
+    appearance: np.ndarray | None = None
+
+    @property
+    def dist(self) -> np.ndarray:
+        """``(n, n)`` viewpoint distances (built on demand in capture order: tests, plots)."""
+        if self.coordinate is not None:
+            return motion_distances(self.coordinate)
+        assert self.appearance is not None
+        return self.appearance
+
+    def neighbours(self, count: int) -> list[np.ndarray]:
+        """Each frame's ``count`` nearest frames in viewpoint, itself included."""
+        if self.coordinate is not None:
+            return path_neighbours(self.coordinate, count)
+        return list(np.argsort(self.dist, axis=1, kind="stable")[:, :count])
+
+    def elements(self, k: int, levels: np.ndarray) -> tuple[list[np.ndarray], int, np.ndarray]:
+        """The viewpoint term's coverage items (:func:`viewpoint_elements`)."""
+        if self.coordinate is not None:
+            return path_elements(self.coordinate, k, self.weights, levels)
+        unit = quantile_unit(self.dist, k)
+        return viewpoint_elements(self.dist, k, self.weights, levels, unit=unit)
+
+    def from_first(self) -> np.ndarray:
+        """``(n,)`` distance of every frame from the first (``dist[0]``)."""
+        if self.coordinate is not None:
+            return np.abs(self.coordinate[0] - self.coordinate)
+        return self.dist[0]
+
+
+def motion_coordinate(thumbs: np.ndarray, motion: str = "keyframe") -> np.ndarray:
+    """``(n,)`` motion coordinate of grey thumbnails in capture order (``motion``: see
+    :class:`ConMax3DView`)."""
+    return keyframe_motion(thumbs) if motion == "keyframe" else step_motion(thumbs).cumulative
 
 
 def viewpoint_geometry(
-    thumbs: np.ndarray, *, order: str, duplicate: float, motion: str = "keyframe"
+    thumbs: np.ndarray,
+    *,
+    order: str,
+    duplicate: float,
+    motion: str = "keyframe",
+    coordinate_of: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> ViewGeometry:
     """Distances, order, near-duplicate groups and frame weights of grey thumbnails.
 
@@ -211,19 +304,21 @@ def viewpoint_geometry(
         order: ``"auto"``, ``"capture"`` or ``"none"`` (see :class:`ConMax3DView`).
         duplicate: Near-duplicate threshold, a fraction of the median step (0: none).
         motion: ``"keyframe"`` or ``"steps"`` (see :class:`ConMax3DView`).
+        coordinate_of: Computes the motion coordinate of ``thumbs`` (default
+            :func:`motion_coordinate` with ``motion``; the selector passes a cached one).
     """
     n = len(thumbs)
-    desc = appearance_descriptors(np.repeat(np.asarray(thumbs)[..., None], 3, axis=3))
+    desc = appearance_descriptors(np.asarray(thumbs))
     ordered = order == "capture" or (order == "auto" and is_ordered(desc))
     if ordered:
-        coordinate = (
-            keyframe_motion(thumbs) if motion == "keyframe" else step_motion(thumbs).cumulative
-        )
-        dist = motion_distances(coordinate)
-        steps = np.diag(dist, 1)
-    else:
-        dist = appearance_distances(desc)
-        steps = (dist + np.diag(np.full(n, np.inf))).min(axis=1) if n > 1 else np.zeros(0)
+        compute = coordinate_of or (lambda t: motion_coordinate(t, motion))
+        c = np.asarray(compute(np.asarray(thumbs)), dtype=np.float64)
+        steps = path_steps(c)
+        eps = duplicate * float(np.median(steps)) if len(steps) else 0.0
+        groups = path_duplicate_groups(c, eps) if duplicate > 0 else np.arange(n)
+        return ViewGeometry(True, groups, path_frame_weights(c, groups), coordinate=c)
+    dist = appearance_distances(desc)
+    steps = (dist + np.diag(np.full(n, np.inf))).min(axis=1) if n > 1 else np.zeros(0)
     eps = duplicate * float(np.median(steps)) if len(steps) else 0.0
-    groups = duplicate_groups(dist, eps, ordered) if duplicate > 0 else np.arange(n)
-    return ViewGeometry(dist, ordered, groups, frame_weights(dist, groups, ordered))
+    groups = duplicate_groups(dist, eps, False) if duplicate > 0 else np.arange(n)
+    return ViewGeometry(False, groups, frame_weights(dist, groups, False), appearance=dist)

@@ -98,3 +98,63 @@ def test_quantile_unit_is_extent_over_k_on_an_even_path():
     d = motion_distances(np.arange(201, dtype=float))
     assert quantile_unit(d, 10) == pytest.approx(200 / 10, rel=0.06)
     assert quantile_unit(d[:1, :1], 10) == 0.0
+
+
+def _path_with_ties(seed: int, n: int = 80) -> np.ndarray:
+    """A motion coordinate with exact ties (pauses) and uneven steps."""
+    rng = np.random.default_rng(seed)
+    steps = rng.exponential(1.0, n - 1) * (rng.random(n - 1) > 0.35)
+    return np.concatenate([[0.0], np.cumsum(steps)])
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_path_functions_equal_the_dense_ones(seed):
+    from conmax3d.coverage.viewpoint import (
+        path_duplicate_groups,
+        path_elements,
+        path_frame_weights,
+        path_neighbours,
+        path_steps,
+    )
+
+    m = _path_with_ties(seed)
+    d = motion_distances(m)
+    assert np.array_equal(path_steps(m), np.diag(d, 1))
+    eps = 0.25 * float(np.median(np.diag(d, 1)))
+    g = duplicate_groups(d, eps, ordered=True)
+    assert np.array_equal(path_duplicate_groups(m, eps), g)
+    w = frame_weights(d, g, ordered=True)
+    assert np.array_equal(path_frame_weights(m, g), w)
+    for count in (1, 9, 40, 200):
+        dense = np.argsort(d, axis=1, kind="stable")[:, :count]
+        assert np.array_equal(np.stack(path_neighbours(m, count)), dense), count
+    levels = quality_levels(np.random.default_rng(seed).random(len(m)))
+    for k in (1, 5, 20):
+        items, n, ew = path_elements(m, k, w, levels)
+        ref_items, ref_n, ref_w = viewpoint_elements(d, k, w, levels)
+        assert n == ref_n and np.array_equal(ew, ref_w)
+        assert all(np.array_equal(a, b) for a, b in zip(items, ref_items, strict=True))
+
+
+def test_path_functions_on_a_still_capture_and_one_frame():
+    from conmax3d.coverage.viewpoint import path_elements, path_frame_weights, path_neighbours
+
+    m = np.zeros(12)  # no motion at all: every frame ties with every other
+    d = motion_distances(m)
+    assert np.array_equal(
+        np.stack(path_neighbours(m, 9)), np.argsort(d, axis=1, kind="stable")[:, :9]
+    )
+    g = np.arange(12)
+    assert np.array_equal(path_frame_weights(m, g), frame_weights(d, g, ordered=True))
+    levels = np.zeros(12, np.int64)
+    items, _, _ = path_elements(m, 3, path_frame_weights(m, g), levels)
+    ref, _, _ = viewpoint_elements(d, 3, frame_weights(d, g, True), levels)
+    assert all(np.array_equal(a, b) for a, b in zip(items, ref, strict=True))
+    assert [a.tolist() for a in path_neighbours(np.zeros(1), 9)] == [[0]]
+
+
+def test_path_functions_refuse_a_coordinate_that_goes_back():
+    from conmax3d.coverage.viewpoint import path_neighbours
+
+    with pytest.raises(ValueError, match="non-decreasing"):
+        path_neighbours(np.array([0.0, 2.0, 1.0]), 2)

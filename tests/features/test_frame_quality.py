@@ -47,3 +47,51 @@ def pytest_approx(v):
     import pytest
 
     return pytest.approx(v, abs=1e-9)
+
+
+def _frame_set(synthetic_scene):
+    from conmax3d.sources import open_source
+
+    return open_source(synthetic_scene)
+
+
+def test_measures_are_cached_per_frame_and_a_warm_call_decodes_nothing(
+    synthetic_scene, tmp_path, monkeypatch
+):
+    from conmax3d.cache import Cache
+    from conmax3d.features.frame_quality import NAMESPACE, measure_frames, measure_image
+
+    frames = _frame_set(synthetic_scene)
+    cache = Cache(tmp_path / "c")
+    first = measure_frames(frames, [0, 3, 5], cache=cache, executor="local")
+    assert (cache.hits, cache.misses) == (0, 3)
+    assert len(list((tmp_path / "c" / NAMESPACE).glob("*.npz"))) == 3
+    # The reference: each frame decoded and measured directly, in pool order.
+    for j, i in enumerate([0, 3, 5]):
+        ref = measure_image(frames.load(i))
+        assert np.array_equal(first.thumbs[j], ref["thumb"])
+        assert first.sharpness[j] == float(ref["sharpness"])
+        assert first.brightness[j] == float(ref["brightness"])
+
+    def no_decode(self, index):
+        raise AssertionError(f"frame {index} was decoded again")
+
+    monkeypatch.setattr(type(frames), "load", no_decode)
+    again = measure_frames(frames, [5, 0], cache=cache)
+    assert cache.hits == 2
+    assert np.array_equal(again.thumbs, first.thumbs[[2, 0]])
+    assert np.array_equal(again.clipped, first.clipped[[2, 0]])
+
+
+def test_measures_on_two_workers_equal_one_process(synthetic_scene):
+    from conmax3d.features.frame_quality import measure_frames
+    from conmax3d.parallel import LocalExecutor
+
+    frames = _frame_set(synthetic_scene)
+    pool = list(range(len(frames)))
+    one = measure_frames(frames, pool, executor=LocalExecutor(workers=1))
+    two = measure_frames(frames, pool, executor=LocalExecutor(workers=2))
+    for name in ("thumbs", "sharpness", "brightness", "clipped"):
+        assert np.array_equal(getattr(one, name), getattr(two, name)), name
+    empty = measure_frames(frames, [])
+    assert empty.thumbs.shape[0] == 0 and empty.sharpness.shape == (0,)

@@ -147,3 +147,45 @@ def test_spacing_picks_k_distinct_frames_and_segments_spread_them(
             segs = motion_segments(geo.dist[0], 4)
             owner = {i: g for g, s in enumerate(segs) for i in s}
             assert len({owner[i] for i in sel.indices}) == 4
+
+
+def test_another_k_from_a_warm_cache_decodes_no_frame(synthetic_scene, tmp_path, monkeypatch):
+    from conmax3d.sources.base import FrameSet
+
+    params = {"embedder": "color", "dims": 4}
+    first = conmax3d.select(synthetic_scene, 3, params=params, cache_dir=tmp_path)
+    assert (tmp_path / "view_motion").is_dir() or first.result.stats["viewpoint_distance"] == (
+        "appearance"
+    )
+
+    def no_decode(self, index):
+        raise AssertionError(f"frame {index} was decoded again")
+
+    monkeypatch.setattr(FrameSet, "load", no_decode)
+    warm = conmax3d.select(synthetic_scene, 3, params=params, cache_dir=tmp_path)
+    assert warm.indices == first.indices
+    more = conmax3d.select(synthetic_scene, 5, params=params, cache_dir=tmp_path)
+    assert len(set(more.indices)) == 5
+
+
+def test_order_detection_on_a_sample_of_a_long_capture(monkeypatch):
+    import conmax3d.selectors.conmax3d_view as view
+
+    t = _walk(60)
+    desc = appearance_descriptors(t)
+    perm = np.random.default_rng(2).permutation(60)
+    exact = (is_ordered(desc), is_ordered(desc[perm]))
+    assert exact == (True, False)
+    monkeypatch.setattr(view, "ORDER_SAMPLE", 20)  # 60 frames: the sampled branch
+    assert (is_ordered(desc), is_ordered(desc[perm])) == exact
+
+
+def test_capture_order_geometry_keeps_no_square_matrix():
+    geo = viewpoint_geometry(_walk(40), order="capture", duplicate=0.25)
+    assert geo.appearance is None and geo.coordinate is not None
+    assert geo.coordinate.shape == (40,)
+    # the neighbours and the distances to the first frame read from the coordinate
+    assert np.array_equal(geo.from_first(), geo.dist[0])
+    assert np.array_equal(
+        np.stack(geo.neighbours(9)), np.argsort(geo.dist, axis=1, kind="stable")[:, :9]
+    )
