@@ -171,6 +171,30 @@ def greedy_cmd() -> list[str]:
     return [sys.executable, "-c", code]
 
 
+def calibration_cmd() -> list[str]:
+    """CPU seconds of two fixed workloads: a pure-Python loop and the default segmenter on a
+    fixed 504x378 image. The shared machine's speed changes between sittings (the same
+    commands have run 2-3x slower with the load average near 1), so each table carries
+    these two figures: compare tables through them, not through the wall clocks."""
+    code = (
+        "import json, time\n"
+        "import numpy as np\n"
+        "from conmax3d.features.segmenters.classical import FelzenszwalbSegmenter\n"
+        "t = time.process_time()\n"
+        "s = 0\n"
+        "for i in range(10**7):\n    s += i\n"
+        "loop = time.process_time() - t\n"
+        "rng = np.random.default_rng(0)\n"
+        "img = (rng.random((378, 504, 3)) * 255).astype(np.uint8)\n"
+        "seg = FelzenszwalbSegmenter()\n"
+        "seg.segment(img)\n"
+        "t = time.process_time()\n"
+        "for _ in range(3):\n    seg.segment(img)\n"
+        "print(json.dumps([loop, (time.process_time() - t) / 3]))\n"
+    )
+    return [sys.executable, "-c", code]
+
+
 def first_frames(folder: Path, n: int, into: Path) -> Path:
     """A folder of links to the first ``n`` images of ``folder`` (sorted by name)."""
     into.mkdir(parents=True)
@@ -205,6 +229,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
 
     try:
+        r = run(calibration_cmd())
+        loop, felz = json.loads(r["stdout"].strip().splitlines()[-1])
+        t = "machine speed (read the other rows through these)"
+        add(t, "pure-Python loop of 10**7 additions, CPU s", r, loop)
+        add(t, "Felzenszwalb on a fixed 504x378 image, CPU s", r, felz)
         src = first_frames(horns, a.frames, tmp / "horns")
         t = f"{a.frames} horns frames, cold, CLI, no report"
         add(t, "decode-only floor", run(decode_cmd(src)))

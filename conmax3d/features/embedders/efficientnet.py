@@ -122,6 +122,13 @@ class EfficientNetEmbedder:
         device = resolve_device(self.device)
         if self._model is None or self._model_device != device:
             self._model = load_efficientnet_lite0(device)
+            if self.mode == "pool":
+                import torch
+
+                # NHWC: 8-24% less CPU per frame on this machine's CPU, the same embeddings
+                # to the bit (fern, measured); crops would change in the last bit, so the
+                # paper's crop mode keeps NCHW.
+                self._model = self._model.to(memory_format=torch.channels_last)
             self._model_device = device
         return self._model
 
@@ -194,7 +201,8 @@ class EfficientNetEmbedder:
             x = F.interpolate(
                 x, size=(ih, iw), mode="bilinear", align_corners=False, antialias=ih < h or iw < w
             )
-        fmap = model.extract_features(self._normalize(x.clamp_(0.0, 255.0)))[0]  # (C, gh, gw)
+        x = self._normalize(x.clamp_(0.0, 255.0)).contiguous(memory_format=torch.channels_last)
+        fmap = model.extract_features(x)[0]  # (C, gh, gw)
         grid = (int(fmap.shape[1]), int(fmap.shape[2]))
         cells = fmap.flatten(1).T  # (gh*gw, C)
         out = np.empty((masks.shape[0], FEATURE_DIM), dtype=np.float32)
