@@ -16,7 +16,13 @@ from typing import Any
 
 from conmax3d._version import __version__
 from conmax3d.errors import ConMax3DError, UsageError
-from conmax3d.pipeline.select import AUTO_COVERAGE, AUTO_K_MAX, AUTO_K_MIN, DEFAULT_VIDEO_FRAMES
+from conmax3d.pipeline.select import (
+    AUTO_COVERAGE,
+    AUTO_K_MAX,
+    AUTO_K_MIN,
+    DEFAULT_METHOD,
+    DEFAULT_VIDEO_FRAMES,
+)
 
 log = logging.getLogger("conmax3d")
 
@@ -86,8 +92,9 @@ def _add_select(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--method",
-        default="conmax3d",
-        help="selector (default conmax3d: concepts plus pose-free viewpoint; conmax3d-concepts: "
+        default=DEFAULT_METHOD,
+        help=f"selector (default {DEFAULT_METHOD}: concepts plus pose-free viewpoint; "
+        "conmax3d-concepts: "
         "concepts alone); see `conmax3d list`",
     )
     p.add_argument("--seed", type=int, default=0, help="seed of every random choice (default 0)")
@@ -423,6 +430,8 @@ def cmd_list(a: argparse.Namespace) -> int:
             names = [*reg.names(), *reg.aliases()]
         except ImportError:
             names = []
+        if reg is SELECTORS:  # the default first, so that it is what a reader sees first
+            names.sort(key=lambda name: name != DEFAULT_METHOD)
         print(("\n" if n else "") + f"{reg.role}s:")
         for name in names:
             print(f"  {name:<18} {reg.describe(name)}")

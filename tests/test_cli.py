@@ -9,6 +9,10 @@ def test_list_shows_every_registry(capsys):
     out = capsys.readouterr().out
     for name in ("conmax3d", "fvs", "pcm", "felzenszwalb", "efficientnet", "splat-cpu"):
         assert name in out
+    # the default selector is the first one listed
+    from conmax3d.pipeline.select import DEFAULT_METHOD
+
+    assert out.splitlines()[1].split()[0] == DEFAULT_METHOD == "conmax3d"
 
 
 def test_report_needs_a_selection_folder(tmp_path, capsys):

@@ -24,6 +24,9 @@ log = logging.getLogger(__name__)
 DEFAULT_VIDEO_FRAMES = 300
 
 
+#: The selector that runs when none is named (CLI, library, `conmax3d list`).
+DEFAULT_METHOD = "conmax3d"
+
 #: ``-k auto`` defaults: the view-coverage target and the bounds of k.
 AUTO_COVERAGE = 0.95
 AUTO_K_MIN = 3
@@ -39,7 +42,7 @@ def select(
     k_max: int = AUTO_K_MAX,
     registration: str = "off",
     margin: int | None = None,
-    method: str | Selector = "conmax3d",
+    method: str | Selector = DEFAULT_METHOD,
     params: dict[str, Any] | None = None,
     seed: int = 0,
     pool: list[int] | None = None,
