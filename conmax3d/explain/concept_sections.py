@@ -202,7 +202,7 @@ def distances(page: Page, seed: int) -> None:
     dist, same, other = an.pairwise_distances(emb, arr["seg_label"], seed=seed)
     n_sampled = min(len(emb), 1500)
     fg.distance_histogram(
-        page.fig_dir / "distances.png",
+        page.fig_dir / "distances.svg",
         dist,
         same,
         other,
@@ -217,7 +217,7 @@ def distances(page: Page, seed: int) -> None:
         )
     page.parts.append(
         "<h2 id='embeddings'>Embedding distances</h2><figure class='fig'>"
-        f"<img src='{page.rel('distances.png')}' alt='pairwise embedding distances'>"
+        f"<img src='{page.rel('distances.svg')}' alt='pairwise embedding distances'>"
         "<figcaption>Distances between the embeddings of pairs of segments (the "
         "embedder's L2-normalised vectors, before the reduction that HDBSCAN clusters "
         "on). An embedder "

@@ -1,34 +1,21 @@
-"""The report's figures, drawn with Matplotlib's Agg canvas (no pyplot, no global state).
+"""The report's figures.
 
 Each function writes one image file and returns nothing. Photographic figures are JPEG
-(small files for long runs); plots are PNG. Matplotlib and Pillow are imported lazily.
+(small files for long runs), composed with Pillow (imported lazily); plots are SVG
+(:mod:`conmax3d.explain.svgplot`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from conmax3d.explain.analysis import LEVELS, OUTLIER_RGB, concept_rgb
+from conmax3d.explain.svgplot import SvgPlot
 
 JPEG_QUALITY = 82
-
-
-def _figure(width: float, height: float) -> Any:
-    from matplotlib.figure import Figure
-
-    return Figure(figsize=(width, height), dpi=100, layout="constrained")
-
-
-def _save(fig: Any, out: Path, dpi: int = 100) -> None:
-    out.parent.mkdir(parents=True, exist_ok=True)
-    if out.suffix.lower() in (".jpg", ".jpeg"):
-        fig.savefig(out, dpi=dpi, pil_kwargs={"quality": JPEG_QUALITY, "optimize": True})
-    else:
-        fig.savefig(out, dpi=dpi)
 
 
 def resize(
@@ -89,7 +76,7 @@ def coverage_curve(
     """Covered fraction against k, the chosen k and the k of each level in :data:`LEVELS`.
 
     Args:
-        out: PNG to write.
+        out: SVG to write.
         curve: Covered fraction for k = 1..N (already extended to the pool size).
         k: The chosen budget.
         ylabel: What the fraction counts.
@@ -97,69 +84,53 @@ def coverage_curve(
         title: Figure title.
         label: The curve's legend entry.
     """
-    fig = _figure(9.0, 4.2)
-    ax = fig.add_subplot()
     n = curve.size
-    ks = np.arange(1, n + 1)
-    ax.plot(
-        np.concatenate([[0], ks]),
-        np.concatenate([[0.0], curve]),
-        color="#1f4e79",
-        lw=2,
-        label=label,
-        marker="." if n <= 60 else None,
+    plot = SvgPlot(
+        (0.0, n + 0.5),
+        (0.0, 1.03),
+        title=title,
+        xlabel="number of selected frames k",
+        ylabel=ylabel,
+        integer_x=True,
+        percent_y=True,
     )
-    styles = {0.90: ":", 0.95: "--", 0.99: "-."}
+    ks = np.arange(1, n + 1)
+    xs, ys = np.concatenate([[0], ks]), np.concatenate([[0.0], curve])
+    plot.line(xs, ys, color="#1f4e79", label=label)
+    if n <= 60:
+        plot.markers(xs, ys, color="#1f4e79", size=2.0)
+    styles = {0.90: "2,3", 0.95: "6,4", 0.99: "8,3,2,3"}
     for lv in LEVELS:
         hit = np.nonzero(curve >= lv - 1e-12)[0]
         if hit.size:
             kk = int(hit[0]) + 1
-            ax.axhline(lv, color="#999999", lw=0.8, ls=styles[lv])
-            ax.plot([kk], [curve[kk - 1]], "o", color="#555555", ms=5)
-            ax.annotate(
-                f"{lv:.0%} at k={kk}",
-                (kk, curve[kk - 1]),
-                xytext=(6, -14),
-                textcoords="offset points",
-                fontsize=9,
-                color="#333333",
-            )
+            plot.hline(lv, color="#999999", dash=styles[lv])
+            plot.markers([kk], [curve[kk - 1]], color="#555555", size=3.5)
+            plot.text(kk, curve[kk - 1], f"{lv:.0%} at k={kk}", dx=6, dy=16, size=11)
     cov = [c for c in picks_coverage if c is not None]
     if (
         cov
         and len(cov) == len(picks_coverage)
         and np.max(np.abs(np.asarray(cov) - curve[: len(cov)])) > 1e-6
     ):
-        ax.plot(
+        plot.markers(
             np.arange(1, len(cov) + 1),
             cov,
-            "s",
             color="#d95f02",
-            ms=4,
+            size=3.0,
+            square=True,
             label="coverage of the actual picks",
         )
     if 1 <= k <= n:
-        ax.axvline(k, color="#c00000", lw=1.5)
-        ax.plot(
+        plot.vline(k, color="#c00000")
+        plot.markers(
             [k],
             [curve[k - 1]],
-            "o",
             color="#c00000",
-            ms=8,
+            size=5.5,
             label=f"chosen k = {k}: {curve[k - 1]:.1%}",
         )
-    from matplotlib.ticker import MaxNLocator
-
-    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-    ax.set_xlim(0, n + 0.5)
-    ax.set_ylim(0, 1.03)
-    ax.set_xlabel("number of selected frames k")
-    ax.set_ylabel(ylabel)
-    ax.grid(alpha=0.3)
-    ax.legend(loc="lower right", fontsize=9)
-    if title:
-        ax.set_title(title, fontsize=11)
-    _save(fig, out)
+    plot.save(out)
 
 
 def frame_explanation(
@@ -274,82 +245,75 @@ def distance_histogram(
     n_segments: int,
     n_sampled: int,
 ) -> None:
-    """Histogram of pairwise embedding distances, all pairs and split by concept."""
-    fig = _figure(9.0, 3.8)
-    ax = fig.add_subplot()
+    """Histogram (SVG) of pairwise embedding distances, all pairs and split by concept."""
     hi = float(dist.max()) if dist.size else 1.0
     bins = np.linspace(0.0, max(hi, 1e-6) * 1.02, 61)
-    ax.hist(dist, bins=bins, density=True, color="#bbbbbb", label=f"all pairs ({dist.size:,})")
-    if same.size:
-        ax.hist(
-            same,
-            bins=bins,
-            density=True,
-            histtype="step",
-            lw=2,
-            color="#d95f02",
-            label=f"same concept ({same.size:,})",
-        )
-    if other.size:
-        ax.hist(
-            other,
-            bins=bins,
-            density=True,
-            histtype="step",
-            lw=2,
-            color="#1f4e79",
-            label=f"different concepts ({other.size:,})",
-        )
-    ax.set_xlabel("Euclidean distance between segment embeddings (L2-normalised: 0 to 2)")
-    ax.set_ylabel("density")
+    series = [
+        (dist, "#bbbbbb", True, f"all pairs ({dist.size:,})"),
+        (same, "#d95f02", False, f"same concept ({same.size:,})"),
+        (other, "#1f4e79", False, f"different concepts ({other.size:,})"),
+    ]
+    dens = [np.histogram(v, bins=bins, density=True)[0] if v.size else None for v, *_ in series]
+    top = max([float(d.max()) for d in dens if d is not None] + [1e-9]) * 1.05
     sub = (
         f"{n_sampled:,} of {n_segments:,} segments sampled"
         if n_sampled < n_segments
         else f"all {n_segments:,} segments"
     )
-    ax.set_title(f"Pairwise embedding distances ({sub})", fontsize=11)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=9)
-    _save(fig, out)
+    plot = SvgPlot(
+        (0.0, float(bins[-1])),
+        (0.0, top),
+        height=380,
+        title=f"Pairwise embedding distances ({sub})",
+        xlabel="Euclidean distance between segment embeddings (L2-normalised: 0 to 2)",
+        ylabel="density",
+        legend_at="upper left",
+    )
+    for d, (_, color, filled, label) in zip(dens, series, strict=True):
+        if d is not None:
+            plot.histogram(bins, d, color=color, filled=filled, label=label)
+    plot.save(out)
 
 
 def camera_topview(out: Path, centers: np.ndarray, picks: Sequence[int]) -> None:
-    """Camera centres on their two main axes (PCA), the selected ones numbered by rank."""
+    """Camera centres (SVG) on their two main axes (PCA), the selected ones numbered by rank."""
     c = np.asarray(centers, dtype=np.float64)
     c = c - c.mean(0)
     _, _, vt = np.linalg.svd(c, full_matrices=False)
     xy = c @ vt[:2].T if c.shape[0] > 1 else np.zeros((c.shape[0], 2))
-    fig = _figure(6.5, 5.5)
-    ax = fig.add_subplot()
-    ax.plot(xy[:, 0], xy[:, 1], color="#cccccc", lw=0.8, zorder=0)  # capture order
-    ax.scatter(
-        xy[:, 0], xy[:, 1], s=14, color="#aaaaaa", label="all frames (line: input order)", zorder=1
+    width, height = 650, 550
+    # Equal scales on both axes: widen the range that is short for its side.
+    lo, hi = (xy.min(0), xy.max(0)) if len(xy) else (np.zeros(2), np.ones(2))
+    span = np.maximum(hi - lo, 1e-9) * 1.1
+    mid = (lo + hi) / 2
+    area = np.array([width - SvgPlot.LEFT - SvgPlot.RIGHT, height - SvgPlot.TOP - SvgPlot.BOTTOM])
+    scale = float(np.max(span / area))
+    half = area * scale / 2
+    plot = SvgPlot(
+        (mid[0] - half[0], mid[0] + half[0]),
+        (mid[1] - half[1], mid[1] + half[1]),
+        width=width,
+        height=height,
+        title="Camera positions, top view",
+        xlabel="main axis 1 of the camera centres",
+        ylabel="main axis 2",
+        legend_at="upper right",
+    )
+    plot.line(xy[:, 0], xy[:, 1], color="#cccccc", width=0.8)  # capture order
+    plot.markers(
+        xy[:, 0], xy[:, 1], color="#aaaaaa", size=2.5, label="all frames (line: input order)"
     )
     p = np.asarray(list(picks), dtype=int)
     if p.size:
-        ax.scatter(
+        plot.markers(
             xy[p, 0],
             xy[p, 1],
-            s=70,
             color="#c00000",
-            edgecolor="white",
+            size=5.0,
+            edge="#ffffff",
             label="selected (number: pick order)",
-            zorder=2,
         )
         if p.size <= 60:
             for r, i in enumerate(p.tolist(), start=1):
-                ax.annotate(
-                    str(r),
-                    xy[i],
-                    xytext=(5, 4),
-                    textcoords="offset points",
-                    fontsize=8,
-                    color="#800000",
-                )
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("main axis 1 of the camera centres")
-    ax.set_ylabel("main axis 2")
-    ax.set_title("Camera positions, top view", fontsize=11)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=9, loc="best")
-    _save(fig, out)
+                plot.text(xy[i, 0], xy[i, 1], str(r), dx=5, dy=-4, size=10, color="#800000")
+    plot.save(out)

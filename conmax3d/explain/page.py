@@ -171,7 +171,7 @@ class Page:
             )
         )
         fg.coverage_curve(
-            self.fig_dir / "coverage.png",
+            self.fig_dir / "coverage.svg",
             full,
             k,
             ylabel=ylabel,
@@ -190,7 +190,7 @@ class Page:
             f"<div class='verdict v-{adv.verdict}' id='verdict' data-verdict='{adv.verdict}'>"
             f"{esc(adv_text)}</div>"
             f"<div class='cols'><figure class='fig' style='flex:1 1 700px'>"
-            f"<img src='{self.rel('coverage.png')}' alt='coverage curve'>"
+            f"<img src='{self.rel('coverage.svg')}' alt='coverage curve'>"
             f"<figcaption>Covered {esc(what)}, as a fraction of what all "
             f"{num(run.pool_size)} candidate frames together cover, {esc(how)}. The red line "
             "is the chosen k; where the curve flattens, more frames add little. Coverage "
@@ -288,10 +288,10 @@ class Page:
                     "(artifacts/fvs.npz: centers), so no camera plot.</div>"
                 )
             return
-        fg.camera_topview(self.fig_dir / "cameras.png", np.asarray(centers), self.run.pick_indices)
+        fg.camera_topview(self.fig_dir / "cameras.svg", np.asarray(centers), self.run.pick_indices)
         self.parts.append(
             "<h2 id='cameras'>Camera positions</h2><figure class='fig'>"
-            f"<img src='{self.rel('cameras.png')}' alt='camera positions'><figcaption>Every "
+            f"<img src='{self.rel('cameras.svg')}' alt='camera positions'><figcaption>Every "
             "camera centre seen from above (projected on the two directions in which the "
             "cameras spread most), the selected ones in red, numbered in pick order. A good "
             "selection spreads over the whole capture path.</figcaption></figure>"

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from conmax3d.explain.figures import (
     OUTLIER_RGB,
@@ -42,9 +41,25 @@ def test_save_jpeg_fits_the_box_and_reads_back(tmp_path):
     assert np.abs(back.astype(int) - 200).max() <= 3
 
 
-def test_coverage_curve_writes_a_png(tmp_path):
-    pytest.importorskip("matplotlib")
+def test_coverage_curve_writes_an_svg_without_matplotlib(tmp_path, monkeypatch):
+    import sys
+    import xml.etree.ElementTree as ET
+
+    monkeypatch.setitem(sys.modules, "matplotlib", None)  # importing it would fail
     curve = np.minimum(1.0, np.arange(1, 21) / 12.0)
-    out = tmp_path / "curve.png"
+    out = tmp_path / "curve.svg"
     coverage_curve(out, curve, 5, ylabel="covered", picks_coverage=[0.1, 0.2], title="t")
-    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    root = ET.fromstring(out.read_text())
+    assert root.tag.endswith("svg")
+    text = " ".join(t.text or "" for t in root.iter() if t.tag.endswith("text"))
+    # the chosen k, the levels the curve reaches and the picks' own coverage are named
+    assert "chosen k = 5: 41.7%" in text and "90% at k=11" in text and "99% at k=12" in text
+    assert "coverage of the actual picks" in text and "100%" in text
+
+
+def test_nice_ticks():
+    from conmax3d.explain.svgplot import nice_ticks
+
+    assert nice_ticks(0, 1.03, 6) == [0.0, 0.25, 0.5, 0.75, 1.0]
+    assert nice_ticks(0, 20.5, 8, integer=True) == [0, 5, 10, 15, 20]
+    assert nice_ticks(0.3, 0.3) == [0.3]

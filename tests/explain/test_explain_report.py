@@ -61,7 +61,7 @@ def test_report_for_conmax3d_run(conmax_run, check_page):
     # Gallery rows and the outlier row, with the embedding histogram.
     rows = [int(a["data-concept"]) for t, a in page.tags if t == "tr" and "data-concept" in a]
     assert -1 in rows and len(rows) == sel["stats"]["n_concepts"] + 1
-    for name in ("coverage.png", "distances.png", "outliers.jpg"):
+    for name in ("coverage.svg", "distances.svg", "outliers.jpg"):
         assert (conmax_run / "report" / name).is_file()
 
 
@@ -129,7 +129,7 @@ def test_fvs_run_shows_cameras_and_no_concepts(tmp_path, synthetic_run, check_pa
     run = synthetic_run(tmp_path / "fvs", n_frames=15, k=4, method="fvs")
     page = check_page(write_report(run))
     html = (run / "report.html").read_text()
-    assert (run / "report" / "cameras.png").is_file()
+    assert (run / "report" / "cameras.svg").is_file()
     assert "id='concepts'" not in html and "id='budget'" not in html
     sel = json.loads((run / "selection.json").read_text())
     cards = [int(a["data-index"]) for t, a in page.tags if "data-index" in a]
@@ -147,7 +147,7 @@ def test_pcm_and_random_runs(tmp_path, synthetic_run, check_page):
     pcm = synthetic_run(tmp_path / "pcm", n_frames=12, k=4, method="pcm")
     html = write_report(pcm).read_text()
     assert "id='budget'" in html and "3D points" in html
-    assert (pcm / "report" / "coverage.png").is_file()
+    assert (pcm / "report" / "coverage.svg").is_file()
     rnd = synthetic_run(tmp_path / "rnd", n_frames=12, k=4, method="random")
     page = check_page(write_report(rnd))
     assert len([a for t, a in page.tags if t == "figure"]) == 4
