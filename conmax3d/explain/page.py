@@ -30,6 +30,10 @@ UNIT_TEXT = {
 log = logging.getLogger(__name__)
 
 
+#: Long side of the frames the figures are drawn from (the largest panel is 320 px).
+FRAME_SIDE = 640
+
+
 class Page:
     """Accumulates the sections and writes the figures of one report."""
 
@@ -37,18 +41,36 @@ class Page:
         self.run = run
         self.fig_dir = fig_dir
         self.parts: list[str] = []
+        self._images: dict[int, np.ndarray | None] = {}
 
     def rel(self, name: str) -> str:
         return f"{FIG_DIR}/{name}"
 
     def frame_image(self, index: int) -> np.ndarray | None:
+        """Frame ``index`` for the figures, at most :data:`FRAME_SIDE` px on its long side.
+
+        Decoded once per report: the strip and the explanations show the same picks, and
+        a user's originals may be 4K photos, so what is kept is the reduced copy.
+        """
+        if index not in self._images:
+            self._images[index] = self._read_frame(index)
+        return self._images[index]
+
+    def _read_frame(self, index: int) -> np.ndarray | None:
         path = self.run.image_path(index)
+        img = None
         if path is not None:
             try:
-                return fg.read_image(path)
+                img = fg.read_image(path)
             except OSError as exc:
                 log.warning("cannot read %s: %s", path, exc)
-        return self.run.thumb(index)
+        if img is None:
+            return self.run.thumb(index)
+        h, w = img.shape[:2]
+        if max(h, w) > FRAME_SIDE:
+            s = FRAME_SIDE / max(h, w)
+            img = fg.resize(img, max(1, round(w * s)), max(1, round(h * s)))
+        return img
 
     # ------------------------------------------------------------------ sections
 

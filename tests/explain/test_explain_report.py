@@ -187,3 +187,18 @@ def test_thousand_frame_report_stays_small(tmp_path, synthetic_run, check_page):
     cards = [a for t, a in page.tags if t == "figure" and "pick" in (a.get("class") or "")]
     assert len(cards) == 300  # max_strip default
     assert "The first 300 of 400 picks are shown" in out.read_text()
+
+
+def test_each_pick_is_decoded_once_per_report(conmax_run, monkeypatch):
+    from conmax3d.explain import figures as fg
+
+    decoded: list[str] = []
+    real = fg.read_image
+
+    def counting(path):
+        decoded.append(str(path))
+        return real(path)
+
+    monkeypatch.setattr(fg, "read_image", counting)
+    write_report(conmax_run)
+    assert decoded and len(decoded) == len(set(decoded))  # no frame decoded twice
