@@ -40,7 +40,7 @@ def load(folders: list[Path]) -> dict[tuple[str, int, str], list[dict]]:
             scene = metrics.parents[3].name
             info = run["run"]
             config = json.loads((metrics.parent / "config.json").read_text())
-            cells[(scene, int(info["k"]), str(info["method"]))].append(
+            cells[(scene, int(info["k"]), method_label(info["method"], config))].append(
                 {
                     **run["mean"],
                     "model": model_id(config.get("scene_info", {})),
@@ -49,6 +49,15 @@ def load(folders: list[Path]) -> dict[tuple[str, int, str], list[dict]]:
                 }
             )
     return cells
+
+
+def method_label(method: str, config: dict) -> str:
+    """The row name of a run: its method, except that ``conmax3d`` recorded without the
+    selector's identity (before 2026-12-16, when that name meant concept coverage alone)
+    is ``conmax3d-concepts``, the name that selector has now."""
+    if method == "conmax3d" and not config.get("selector"):
+        return "conmax3d-concepts"
+    return method
 
 
 def model_id(scene_info: dict) -> str:

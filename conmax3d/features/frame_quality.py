@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from conmax3d.cache import Cache, cached
+from conmax3d.cache import Cache
 from conmax3d.features.motion import grey_thumbnail
 from conmax3d.progress import ProgressCallback, no_progress
 
@@ -117,13 +117,15 @@ def measures_key(frames: FrameSet, i: int, thumb_side: int) -> dict[str, Any]:
 
 
 def measure_task(shared: MeasureShared, i: int) -> dict[str, np.ndarray]:
-    """Decode and measure frame ``i`` through the cache (runs in a worker)."""
-    return cached(
-        shared.cache,
-        NAMESPACE,
-        measures_key(shared.frames, i, shared.thumb_side),
-        lambda: measure_image(shared.frames.load(i), shared.thumb_side),
-    )
+    """Decode and measure frame ``i`` and store its entry (runs in a worker).
+
+    Only frames the caller found missing come here, so the cache's counters are left to
+    the caller (in this process they are the same object, and would count twice).
+    """
+    arrays = measure_image(shared.frames.load(i), shared.thumb_side)
+    if shared.cache is not None:
+        shared.cache.store(NAMESPACE, measures_key(shared.frames, i, shared.thumb_side), arrays)
+    return arrays
 
 
 def measure_frames(
