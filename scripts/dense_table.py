@@ -14,11 +14,11 @@ honest about what it holds.
 
 The SfM of a pose-free scene is not repeatable to the point (docs/benchmarks.md, "SfM of the
 dense scenes"), so runs made on two builds of its model are told apart: by the model's
-fingerprint where the record has one (``scene_info.sfm.model_fingerprint``), else by its
-initial point count. The "SfM model" column names the builds a cell's runs used, and the
-difference to uniform is taken against uniform runs on the same build (on the same trainer
-seeds where there are some); a cell with no such uniform run is marked ``*`` and compared
-with every uniform run of its scene.
+initial point count (``model_id``; the fingerprint ``scene_info.sfm.model_fingerprint``
+that newer records carry agrees with it). The "SfM model" column names the builds a cell's
+runs used, and the difference to uniform is taken against uniform runs on the same build
+(on the same trainer seeds where there are some); a cell with no such uniform run is
+marked ``*`` and compared with every uniform run of its scene.
 """
 
 from __future__ import annotations
@@ -61,10 +61,14 @@ def method_label(method: str, config: dict) -> str:
 
 
 def model_id(scene_info: dict) -> str:
-    """Which build of the scene's model a run trained on (see the module docstring)."""
-    fingerprint = scene_info.get("sfm", {}).get("model_fingerprint")
-    if fingerprint:
-        return str(fingerprint)[:8]
+    """Which build of the scene's model a run trained on (see the module docstring).
+
+    The initial point count, which every record has: records made before the fingerprint
+    existed (the frozen checkout of the dense table) have only that, and a build is to be
+    compared with itself across both kinds of record. Two builds of one scene with the
+    same count have not occurred (11,118 and 11,110 points for beer, 45,455 and 46,082 for
+    bonsai), and the fingerprints recorded so far agree with the counts.
+    """
     n = scene_info.get("n_points")
     return f"{n:,} pts" if n is not None else "-"
 
