@@ -69,13 +69,8 @@ def duplicate_groups(dist: np.ndarray, eps: float, ordered: bool) -> np.ndarray:
     In order, a group is a run of consecutive frames each within ``eps`` of the previous
     one; without order, connected components of the ``<= eps`` graph.
     """
-    n = dist.shape[0]
-    g = np.arange(n)
     if ordered:
-        for i in range(1, n):
-            if dist[i, i - 1] <= eps:
-                g[i] = g[i - 1]
-        return g
+        return _chained(np.diag(dist, -1), eps)
     from scipy.sparse import csr_matrix
     from scipy.sparse.csgraph import connected_components
 
@@ -85,12 +80,31 @@ def duplicate_groups(dist: np.ndarray, eps: float, ordered: bool) -> np.ndarray:
 
 def frame_weights(dist: np.ndarray, groups: np.ndarray, ordered: bool) -> np.ndarray:
     """``(N,)`` non-negative weights summing to 1 (see the module docstring)."""
-    n = dist.shape[0]
-    if ordered and n > 1:
-        steps = np.diag(dist, 1)
-        w = 0.5 * (np.concatenate([[0.0], steps]) + np.concatenate([steps, [0.0]]))
-        if w.sum() > 0:
-            return w / w.sum()
+    w = _step_weights(np.diag(dist, 1)) if ordered else None
+    return _group_weights(groups) if w is None else w
+
+
+def _chained(steps: np.ndarray, eps: float) -> np.ndarray:
+    """Groups of a sequence whose ``N - 1`` consecutive steps are ``steps``: a run of frames
+    each within ``eps`` of the previous one."""
+    g = np.arange(len(steps) + 1)
+    for i in range(1, len(g)):
+        if steps[i - 1] <= eps:
+            g[i] = g[i - 1]
+    return g
+
+
+def _step_weights(steps: np.ndarray) -> np.ndarray | None:
+    """Each frame's share of the motion (half its two steps), or None without motion."""
+    if not len(steps):
+        return None
+    w = 0.5 * (np.concatenate([[0.0], steps]) + np.concatenate([steps, [0.0]]))
+    return w / w.sum() if w.sum() > 0 else None
+
+
+def _group_weights(groups: np.ndarray) -> np.ndarray:
+    """``1 / size`` of each frame's group, normalised."""
+    n = len(groups)
     sizes = np.bincount(groups, minlength=int(groups.max()) + 1 if n else 0)
     w = 1.0 / sizes[groups].astype(np.float64)
     return w / w.sum() if n else w
@@ -148,21 +162,33 @@ def viewpoint_elements(
         weights sum to 1 over all elements.
     """
     n = check_int("frames", dist.shape[0], low=1)
-    k = check_int("k", k, low=1)
-    n_l, n_q = len(radii), n_quality
-    extent = float(dist.max())
-    r = np.asarray(radii, dtype=np.float64) * (extent / k if unit is None else unit)
-    if extent <= 0:  # no motion at all: only a frame covers itself
-        r = np.zeros_like(r)
+    r = _radii(float(dist.max()), k, radii, unit)
     items = []
     for s in range(n):
-        hit = dist[:, s][:, None] <= r[None, :]  # (N, L)
-        j, lvl = np.nonzero(hit)
-        base = (j.astype(np.int64) * n_l + lvl) * n_q
-        q = np.arange(int(levels[s]) + 1, dtype=np.int64)
-        items.append(np.sort((base[:, None] + q[None, :]).reshape(-1)))
-    w = np.repeat(np.asarray(weights, dtype=np.float64), n_l * n_q) / (n_l * n_q)
-    return items, n * n_l * n_q, w
+        j, lvl = np.nonzero(dist[:, s][:, None] <= r[None, :])  # (N, L)
+        items.append(_frame_items(j, lvl, int(levels[s]), len(radii), n_quality))
+    return items, n * len(radii) * n_quality, _element_weights(weights, len(radii), n_quality)
+
+
+def _radii(extent: float, k: int, radii: tuple[float, ...], unit: float | None) -> np.ndarray:
+    """The radii in distance units: fractions of ``unit`` (default ``extent / k``)."""
+    k = check_int("k", k, low=1)
+    if extent <= 0:  # no motion at all: only a frame covers itself
+        return np.zeros(len(radii))
+    return np.asarray(radii, dtype=np.float64) * (extent / k if unit is None else unit)
+
+
+def _frame_items(j: np.ndarray, lvl: np.ndarray, level: int, n_l: int, n_q: int) -> np.ndarray:
+    """A frame's sorted elements ``(j * L + l) * Q + q``: it reaches frames ``j`` within
+    radii ``lvl``, at every quality level up to its own."""
+    base = (j.astype(np.int64) * n_l + lvl) * n_q
+    q = np.arange(level + 1, dtype=np.int64)
+    return np.sort((base[:, None] + q[None, :]).reshape(-1))
+
+
+def _element_weights(weights: np.ndarray, n_l: int, n_q: int) -> np.ndarray:
+    """Each frame's weight shared evenly by its ``L * Q`` elements."""
+    return np.repeat(np.asarray(weights, dtype=np.float64), n_l * n_q) / (n_l * n_q)
 
 
 def _check_path(coordinate: np.ndarray) -> np.ndarray:
@@ -187,22 +213,13 @@ def path_steps(coordinate: np.ndarray) -> np.ndarray:
 
 def path_duplicate_groups(coordinate: np.ndarray, eps: float) -> np.ndarray:
     """:func:`duplicate_groups` of ``motion_distances(coordinate)`` in capture order."""
-    steps = path_steps(coordinate)
-    g = np.arange(len(steps) + 1)
-    for i in range(1, len(g)):
-        if steps[i - 1] <= eps:
-            g[i] = g[i - 1]
-    return g
+    return _chained(path_steps(coordinate), eps)
 
 
 def path_frame_weights(coordinate: np.ndarray, groups: np.ndarray) -> np.ndarray:
     """:func:`frame_weights` of ``motion_distances(coordinate)`` in capture order."""
-    steps = path_steps(coordinate)
-    if len(steps):
-        w = 0.5 * (np.concatenate([[0.0], steps]) + np.concatenate([steps, [0.0]]))
-        if w.sum() > 0:
-            return w / w.sum()
-    return frame_weights(np.zeros((len(groups), len(groups))), groups, ordered=False)
+    w = _step_weights(path_steps(coordinate))
+    return _group_weights(groups) if w is None else w
 
 
 def path_neighbours(coordinate: np.ndarray, count: int) -> list[np.ndarray]:
@@ -240,21 +257,13 @@ def path_elements(
     """:func:`viewpoint_elements` of ``motion_distances(coordinate)`` (default unit)."""
     m = _check_path(coordinate)
     n = check_int("frames", len(m), low=1)
-    k = check_int("k", k, low=1)
-    n_l, n_q = len(radii), n_quality
-    extent = float(np.abs(m[0] - m[-1]))
-    r = np.asarray(radii, dtype=np.float64) * (extent / k)
-    if extent <= 0:
-        r = np.zeros_like(r)
+    r = _radii(float(np.abs(m[0] - m[-1])), k, radii, None)
     reach = float(r[-1]) + _pad(m, float(r[-1]))
     items = []
     for s in range(n):
         lo = int(np.searchsorted(m, m[s] - reach, "left"))
         hi = int(np.searchsorted(m, m[s] + reach, "right"))
-        hit = np.abs(m[lo:hi] - m[s])[:, None] <= r[None, :]  # as the dense test, exactly
-        j, lvl = np.nonzero(hit)
-        base = ((lo + j).astype(np.int64) * n_l + lvl) * n_q
-        q = np.arange(int(levels[s]) + 1, dtype=np.int64)
-        items.append(np.sort((base[:, None] + q[None, :]).reshape(-1)))
-    w = np.repeat(np.asarray(weights, dtype=np.float64), n_l * n_q) / (n_l * n_q)
-    return items, n * n_l * n_q, w
+        # the dense function's test, exactly, on the run that can pass it
+        j, lvl = np.nonzero(np.abs(m[lo:hi] - m[s])[:, None] <= r[None, :])
+        items.append(_frame_items(lo + j, lvl, int(levels[s]), len(radii), n_quality))
+    return items, n * len(radii) * n_quality, _element_weights(weights, len(radii), n_quality)
