@@ -40,14 +40,22 @@ def read_image(path: Path) -> np.ndarray:
         return np.asarray(im.convert("RGB"))
 
 
+def fit(img: np.ndarray, box: tuple[int, int], *, shrink_only: bool = False) -> np.ndarray:
+    """``img`` scaled (aspect kept) to fit ``box`` = (width, height); with ``shrink_only``,
+    an image that fits already is returned as it is."""
+    h, w = img.shape[:2]
+    scale = min(box[0] / w, box[1] / h)
+    if shrink_only and scale >= 1:
+        return img
+    return resize(img, max(1, round(w * scale)), max(1, round(h * scale)))
+
+
 def save_jpeg(img: np.ndarray, out: Path, box: tuple[int, int] | None = None) -> None:
     """Write ``img`` as a JPEG, scaled (aspect kept) to fit ``box`` = (width, height)."""
     from PIL import Image
 
     if box is not None:
-        h, w = img.shape[:2]
-        scale = min(box[0] / w, box[1] / h)
-        img = resize(img, max(1, round(w * scale)), max(1, round(h * scale)))
+        img = fit(img, box)
     out.parent.mkdir(parents=True, exist_ok=True)
     Image.fromarray(np.ascontiguousarray(img)).save(out, quality=JPEG_QUALITY, optimize=True)
 

@@ -66,11 +66,7 @@ class Page:
                 log.warning("cannot read %s: %s", path, exc)
         if img is None:
             return self.run.thumb(index)
-        h, w = img.shape[:2]
-        if max(h, w) > FRAME_SIDE:
-            s = FRAME_SIDE / max(h, w)
-            img = fg.resize(img, max(1, round(w * s)), max(1, round(h * s)))
-        return img
+        return fg.fit(img, (FRAME_SIDE, FRAME_SIDE), shrink_only=True)
 
     # ------------------------------------------------------------------ sections
 
