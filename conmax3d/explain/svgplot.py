@@ -15,6 +15,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from html import escape
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -37,6 +38,16 @@ def nice_ticks(lo: float, hi: float, count: int = 6, *, integer: bool = False) -
         ticks.append(round(t, 10))
         t += step
     return ticks
+
+
+class _Key(NamedTuple):
+    """One legend entry: what its swatch is (``line``, ``square`` or ``dot``) and says."""
+
+    kind: str
+    color: str
+    label: str
+    width: float = 2.0
+    dash: str | None = None
 
 
 def _fmt(v: float) -> str:
@@ -71,7 +82,7 @@ class SvgPlot:
     percent_y: bool = False
     legend_at: str = "lower right"
     _marks: list[str] = field(default_factory=list, init=False)
-    _legend: list[tuple[str, str]] = field(default_factory=list, init=False)
+    _legend: list[_Key] = field(default_factory=list, init=False)
 
     # Plot area inside the image: room for the title, labels and tick values.
     LEFT, RIGHT, TOP, BOTTOM = 70, 20, 36, 52
@@ -116,7 +127,7 @@ class SvgPlot:
             f"{style} stroke-linejoin='round'/>"
         )
         if label:
-            self._legend.append((f"line:{color}:{width}:{dash or ''}", label))
+            self._legend.append(_Key("line", color, label, width, dash))
 
     def markers(
         self,
@@ -143,7 +154,7 @@ class SvgPlot:
                     f"<circle cx='{cx:.1f}' cy='{cy:.1f}' r='{size:.1f}' fill='{color}'{stroke}/>"
                 )
         if label:
-            self._legend.append((f"{'square' if square else 'dot'}:{color}", label))
+            self._legend.append(_Key("square" if square else "dot", color, label))
 
     def hline(self, y: float, *, color: str, width: float = 0.8, dash: str | None = None) -> None:
         """A horizontal line across the axes."""
@@ -192,7 +203,7 @@ class SvgPlot:
                         f"height='{base - top:.1f}' fill='{color}'/>"
                     )
             if label:
-                self._legend.append((f"square:{color}", label))
+                self._legend.append(_Key("square", color, label))
         else:
             xs = np.repeat(e, 2)
             ys = np.concatenate([[0.0], np.repeat(h, 2), [0.0]])
@@ -249,7 +260,7 @@ class SvgPlot:
     def _legend_box(self) -> list[str]:
         if not self._legend:
             return []
-        row, w = 18, 36 + 7 * max(len(t) for _, t in self._legend)
+        row, w = 18, 36 + 7 * max(len(key.label) for key in self._legend)
         h = row * len(self._legend) + 8
         right, bottom = self.sx(self.xlim[1]) - 8, self.sy(self.ylim[0]) - 8
         top = bottom - h if self.legend_at.startswith("lower") else self.sy(self.ylim[1]) + 8
@@ -258,25 +269,24 @@ class SvgPlot:
             f"<rect x='{left:.1f}' y='{top:.1f}' width='{w}' height='{h}' fill='#fff' "
             "fill-opacity='0.85' stroke='#ccc'/>"
         ]
-        for n, (kind, label) in enumerate(self._legend):
+        for n, key in enumerate(self._legend):
             y = top + 4 + row * n + row / 2
-            parts = kind.split(":")
-            if parts[0] == "line":
-                dash = f" stroke-dasharray='{parts[3]}'" if parts[3] else ""
+            if key.kind == "line":
+                dash = f" stroke-dasharray='{key.dash}'" if key.dash else ""
                 out.append(
                     f"<line x1='{left + 6:.1f}' y1='{y:.1f}' x2='{left + 28:.1f}' "
-                    f"y2='{y:.1f}' stroke='{parts[1]}' stroke-width='{parts[2]}'{dash}/>"
+                    f"y2='{y:.1f}' stroke='{key.color}' stroke-width='{key.width}'{dash}/>"
                 )
-            elif parts[0] == "square":
+            elif key.kind == "square":
                 out.append(
                     f"<rect x='{left + 12:.1f}' y='{y - 5:.1f}' width='10' height='10' "
-                    f"fill='{parts[1]}'/>"
+                    f"fill='{key.color}'/>"
                 )
             else:
-                out.append(f"<circle cx='{left + 17:.1f}' cy='{y:.1f}' r='5' fill='{parts[1]}'/>")
+                out.append(f"<circle cx='{left + 17:.1f}' cy='{y:.1f}' r='5' fill='{key.color}'/>")
             out.append(
                 f"<text x='{left + 34:.1f}' y='{y + 4:.1f}' font-size='11' {FONT}>"
-                f"{escape(label)}</text>"
+                f"{escape(key.label)}</text>"
             )
         return out
 
