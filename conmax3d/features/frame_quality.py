@@ -122,9 +122,20 @@ def measure_task(shared: MeasureShared, i: int) -> dict[str, np.ndarray]:
     Only frames the caller found missing come here, so the cache's counters are left to
     the caller (in this process they are the same object, and would count twice).
     """
-    arrays = measure_image(shared.frames.load(i), shared.thumb_side)
-    if shared.cache is not None:
-        shared.cache.store(NAMESPACE, measures_key(shared.frames, i, shared.thumb_side), arrays)
+    return store_measures(shared.cache, shared.frames, i, shared.frames.load(i), shared.thumb_side)
+
+
+def store_measures(
+    cache: Cache | None, frames: FrameSet, i: int, image: np.ndarray, thumb_side: int
+) -> dict[str, np.ndarray]:
+    """Measure frame ``i`` from its decoded ``image`` and store the entry (not counted).
+
+    Also called by the segmenting frame task, which has the image decoded already, so
+    that a cold run decodes each frame once.
+    """
+    arrays = measure_image(image, thumb_side)
+    if cache is not None:
+        cache.store(NAMESPACE, measures_key(frames, i, thumb_side), arrays)
     return arrays
 
 

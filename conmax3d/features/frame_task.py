@@ -10,6 +10,7 @@ The cache entries it writes are the same, whichever executor runs it.
 from __future__ import annotations
 
 import logging
+import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -37,6 +38,8 @@ class FrameShared:
         seg_key: Cache key of the masks, without the frame.
         emb_key: Cache key of the embeddings, without the frame.
         cache: The cache, or None.
+        measure_side: Also store the frame measures of each decoded frame, with
+            thumbnails of this long side (None: not).
     """
 
     frames: FrameSet
@@ -46,6 +49,7 @@ class FrameShared:
     seg_key: dict[str, Any]
     emb_key: dict[str, Any]
     cache: Cache | None
+    measure_side: int | None = None
 
 
 def frame_task(shared: FrameShared, i: int) -> dict[str, Any]:
@@ -56,11 +60,18 @@ def frame_task(shared: FrameShared, i: int) -> dict[str, Any]:
         segment), ``thumb``, ``timings`` (seconds decoding, segmenting, embedding) and the
         cache ``hits`` and ``misses`` of this frame.
     """
-    from conmax3d.features.segments import _frame_segments, downsample_masks, pack_bitmaps
+    from conmax3d.features.frame_quality import store_measures
+    from conmax3d.features.segments import (
+        _frame_segments,
+        _LazyFrame,
+        downsample_masks,
+        pack_bitmaps,
+    )
 
     t = {"decode": 0.0, "segment": 0.0, "embed": 0.0}
     cache = shared.cache
     hits0, misses0 = (cache.hits, cache.misses) if cache is not None else (0, 0)
+    image = _LazyFrame(shared.frames, i, t)
     masks, thumb, emb = _frame_segments(
         shared.frames,
         i,
@@ -71,7 +82,12 @@ def frame_task(shared: FrameShared, i: int) -> dict[str, Any]:
         shared.emb_key,
         cache,
         t,
+        image,
     )
+    if shared.measure_side is not None and cache is not None and image.decoded:
+        t0 = time.perf_counter()
+        store_measures(cache, shared.frames, i, image.get(), shared.measure_side)
+        t["measure"] = time.perf_counter() - t0
     hits, misses = 0, 0
     if cache is not None:
         # The caller adds these to its own counters (the same object, in one process).

@@ -113,6 +113,11 @@ class _LazyFrame:
         self.frames, self.index, self.timings = frames, index, timings
         self._image: np.ndarray | None = None
 
+    @property
+    def decoded(self) -> bool:
+        """Whether the frame was decoded (some cache entry was missing)."""
+        return self._image is not None
+
     def get(self) -> np.ndarray:
         if self._image is None:
             t0 = time.perf_counter()
@@ -131,10 +136,14 @@ def _frame_segments(
     emb_key: dict[str, Any],
     cache: Cache | None,
     t: dict[str, float],
+    image: _LazyFrame | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Masks ``(n, H, W)``, thumbnail and embeddings of frame ``i``, through the cache."""
+    """Masks ``(n, H, W)``, thumbnail and embeddings of frame ``i``, through the cache.
+
+    ``image`` is the frame, decoded on first use (default: a new one).
+    """
     h = frames.content_hash(i)
-    image = _LazyFrame(frames, i, t)
+    image = _LazyFrame(frames, i, t) if image is None else image
 
     def run_segment() -> dict[str, np.ndarray]:
         img = image.get()
@@ -172,6 +181,7 @@ def compute_segments(
     cache: Cache | None = None,
     progress: ProgressCallback = no_progress,
     executor: Executor | None = None,
+    measure_side: int | None = None,
 ) -> SegmentTable:
     """Segment and embed every frame, reusing cached masks and embeddings.
 
@@ -183,6 +193,10 @@ def compute_segments(
 
     Frames are processed by ``executor`` (default: the ``local`` executor, one process
     per core); the result does not depend on which executor or how many workers.
+
+    With ``measure_side`` and a cache, a frame decoded here also gets its
+    :mod:`~conmax3d.features.frame_quality` measures stored (thumbnails of that long side),
+    so that a selector that needs them next does not decode it again.
     """
     from conmax3d.features.frame_task import FrameShared, frame_task, warm_up
     from conmax3d.features.table_cache import load_table, store_table, table_key
@@ -209,7 +223,7 @@ def compute_segments(
     def collect(i: int, r: dict[str, Any]) -> None:
         nonlocal done
         for name, sec in r["timings"].items():
-            t[name] += sec
+            t[name] = t.get(name, 0.0) + sec
         if cache is not None:
             cache.hits += r["hits"]
             cache.misses += r["misses"]
@@ -218,7 +232,7 @@ def compute_segments(
         progress(STAGE, done, n)
 
     progress(STAGE, 0, n)
-    shared = FrameShared(frames, segmenter, embedder, hw, seg_key, emb_key, cache)
+    shared = FrameShared(frames, segmenter, embedder, hw, seg_key, emb_key, cache, measure_side)
     make_executor(executor).map(
         frame_task,
         shared,

@@ -138,6 +138,11 @@ class ConMax3D:
         """Objective terms beyond the concept ones (none here; variants add them)."""
         return None
 
+    def measure_side(self) -> int | None:
+        """Thumbnail side of the frame measures :meth:`extra_terms` reads (None: none), so
+        that the segmenting pass stores them while it has each frame decoded."""
+        return None
+
     def select(self, frames: FrameSet, k: int, ctx: SelectContext) -> SelectionResult:
         from conmax3d.features.segments import compute_segments
 
@@ -152,6 +157,7 @@ class ConMax3D:
             cache=ctx.cache,
             progress=ctx.progress,
             executor=ctx.executor,
+            measure_side=self.measure_side(),
         )
         timings = dict(table.timings)
         t0 = time.perf_counter()

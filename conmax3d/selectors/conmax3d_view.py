@@ -91,15 +91,12 @@ def is_ordered(descriptors: np.ndarray) -> bool:
     n = len(descriptors)
     if n < 3:
         return True
-    if n <= ORDER_SAMPLE:
-        dist = appearance_distances(descriptors)
-        consecutive = float(np.median(np.diag(dist, 1)))
-        return consecutive < ORDER_RATIO * float(np.median(dist[np.triu_indices(n, 1)]))
     d = np.asarray(descriptors, dtype=np.float64)
     ncc = np.einsum("ij,ij->i", d[:-1], d[1:])
     consecutive = float(np.median(np.sqrt(np.clip(2.0 - 2.0 * ncc, 0.0, None))))
-    sample = appearance_distances(d[np.linspace(0, n - 1, ORDER_SAMPLE).round().astype(int)])
-    return consecutive < ORDER_RATIO * float(np.median(sample[np.triu_indices(ORDER_SAMPLE, 1)]))
+    sample = d if n <= ORDER_SAMPLE else d[np.linspace(0, n - 1, ORDER_SAMPLE).round().astype(int)]
+    dist = appearance_distances(sample)
+    return consecutive < ORDER_RATIO * float(np.median(dist[np.triu_indices(len(sample), 1)]))
 
 
 @SELECTORS.register("conmax3d")
@@ -157,6 +154,9 @@ class ConMax3DView(ConMax3D):
         if self.min_cluster_size is not None:
             return self.min_cluster_size
         return capped_min_cluster_size(n_frames, self.concept_cap)
+
+    def measure_side(self) -> int | None:
+        return self.thumb_side
 
     def extra_terms(self, frames: FrameSet, k: int, ctx: SelectContext) -> ExtraTerms | None:
         t0 = time.perf_counter()

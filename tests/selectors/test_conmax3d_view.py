@@ -168,6 +168,36 @@ def test_another_k_from_a_warm_cache_decodes_no_frame(synthetic_scene, tmp_path,
     assert len(set(more.indices)) == 5
 
 
+def test_a_cold_run_decodes_each_frame_once(synthetic_scene, tmp_path, monkeypatch):
+    """The segmenting pass stores the frame measures, so the quality term decodes nothing."""
+    from collections import Counter
+
+    from conmax3d.parallel import LocalExecutor
+    from conmax3d.sources import open_source
+    from conmax3d.sources.base import FrameSet
+
+    params = {"embedder": "color", "dims": 4}
+    n = len(open_source(synthetic_scene))
+    loads: Counter[int] = Counter()
+    load = FrameSet.load
+
+    def counted(self, index):
+        loads[index] += 1
+        return load(self, index)
+
+    monkeypatch.setattr(FrameSet, "load", counted)
+    sel = conmax3d.select(
+        synthetic_scene, 3, params=params, cache_dir=tmp_path, executor=LocalExecutor(workers=1)
+    )
+    assert sorted(loads) == list(range(n))
+    assert set(loads.values()) == {1}
+    # Without a cache the quality term measures the frames itself: the same picks.
+    monkeypatch.setattr(FrameSet, "load", load)
+    plain = conmax3d.select(synthetic_scene, 3, params=params, use_cache=False)
+    assert sel.indices == plain.indices
+    assert [p.term_gains for p in sel.result.picks] == [p.term_gains for p in plain.result.picks]
+
+
 def test_order_detection_on_a_sample_of_a_long_capture(monkeypatch):
     import conmax3d.selectors.conmax3d_view as view
 

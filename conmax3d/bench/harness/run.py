@@ -48,6 +48,7 @@ import logging
 import os
 import tempfile
 import time
+from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -298,25 +299,19 @@ def run_bench(
                     test if test is not None else [i for i in range(len(frames)) if i not in chosen]
                 )
                 t0 = time.perf_counter()
-                if config.train_from == "memory":
-                    bscene = build_bench_scene(
-                        vframes,
-                        sel.indices,
-                        test_idx,
-                        long_side=config.long_side,
-                        points=config.points,
-                        max_points=config.max_points,
-                    )
-                else:
-                    bscene = build_from_folder(
-                        vframes,
-                        sel.indices,
-                        test_idx,
-                        root,
-                        long_side=config.long_side,
-                        points=config.points,
-                        max_points=config.max_points,
-                    )
+                build = (
+                    build_bench_scene
+                    if config.train_from == "memory"
+                    else partial(build_from_folder, work_dir=root)
+                )
+                bscene = build(
+                    vframes,
+                    sel.indices,
+                    test_idx,
+                    long_side=config.long_side,
+                    points=config.points,
+                    max_points=config.max_points,
+                )
                 t_scene = time.perf_counter() - t0
                 bscene.info.update(scene_extra, **variant_info)
             except ConMax3DError as exc:

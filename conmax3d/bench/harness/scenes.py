@@ -189,7 +189,7 @@ def build_bench_scene(
     if src.cameras is None or len(src_train) != len(train_idx):
         raise ValueError("train_source must give a camera for every training frame")
     train_c2w = np.asarray(src.cameras.c2w, dtype=np.float64)[src_train]
-    train_K = _scaled_K(src.cameras.K, src.size, size)[src_train]
+    train_K = (K if src is frames else _scaled_K(src.cameras.K, src.size, size))[src_train]
     info: dict[str, Any] = {"size": list(size), "points": "random"}
 
     pts = cols = None

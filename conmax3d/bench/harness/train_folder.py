@@ -133,12 +133,20 @@ def read_train_folder(
     return opened, order
 
 
-def scene_points(frames: FrameSet) -> tuple[np.ndarray, np.ndarray] | None:
-    """The initial points a posed frame set has (COLMAP or triangulated), or None."""
+def scene_points(
+    frames: FrameSet, path: Path | None = None
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """The initial points a posed frame set has (COLMAP or triangulated), or None.
+
+    Args:
+        frames: The posed frame set.
+        path: Its points file when the caller has looked it up already.
+    """
     from conmax3d.bench.harness.posed_points import model_points_file
     from conmax3d.sources.points3d import read_points3d_bin
 
-    path = model_points_file(frames)
+    if path is None:
+        path = model_points_file(frames)
     if path is None:
         return None
     xyz, rgb, _ = read_points3d_bin(path)
@@ -165,7 +173,8 @@ def build_from_folder(
     from conmax3d.bench.harness.posed_points import model_points_file
     from conmax3d.bench.harness.scenes import build_bench_scene
 
-    pts = None if points == "random" else scene_points(frames)
+    points_file = None if points == "random" else model_points_file(frames)
+    pts = None if points_file is None else scene_points(frames, points_file)
     with tempfile.TemporaryDirectory(prefix=".train-", dir=work_dir) as tmp:
         folder = Path(tmp) / "data"
         write_train_folder(frames, train, folder, pts)
@@ -180,7 +189,7 @@ def build_from_folder(
             train_source=(opened, order),
         )
     if pts is not None and "points_file" in scene.info:
-        scene.info["points_file"] = str(model_points_file(frames))  # not the removed copy
+        scene.info["points_file"] = str(points_file)  # not the removed copy
     scene.info["train_from"] = {
         "layout": "colmap (images/, sparse/0)",
         "round_trip_error": opened.meta["round_trip_error"],
