@@ -56,12 +56,18 @@ def concept_elements(
     keep = keep[np.argsort(seg_frame[keep], kind="stable")]
     bounds = np.flatnonzero(np.diff(seg_frame[keep])) + 1
     for group in np.split(keep, bounds) if keep.size else []:
+        # A frame's segments of one concept OR-ed together, the concepts in increasing
+        # order: their ids are then sorted and distinct without a sort (np.unique was most
+        # of this function's time, and of a warm report's).
+        group = group[np.argsort(seg_label[group], kind="stable")]
+        labels = seg_label[group]
+        starts = np.flatnonzero(np.r_[True, labels[1:] != labels[:-1]])
+        merged = np.bitwise_or.reduceat(bits[group], starts, axis=0)
         parts = [
-            np.flatnonzero(np.unpackbits(bits[j], count=n_pix)).astype(dtype)
-            + dtype(int(seg_label[j]) * n_pix)
-            for j in group
+            np.flatnonzero(np.unpackbits(row, count=n_pix)).astype(dtype) + dtype(int(c) * n_pix)
+            for row, c in zip(merged, labels[starts], strict=True)
         ]
-        items[int(seg_frame[group[0]])] = np.unique(np.concatenate(parts))
+        items[int(seg_frame[group[0]])] = np.concatenate(parts)
     return items, n_el
 
 

@@ -62,13 +62,18 @@ def save_jpeg(img: np.ndarray, out: Path, box: tuple[int, int] | None = None) ->
 
 def label_rgb(labels: np.ndarray, *, empty: Sequence[float] = (0.0, 0.0, 0.0)) -> np.ndarray:
     """``uint8 (h, w, 3)``: each pixel in its concept's colour (-1 grey, -2 ``empty``)."""
-    out = np.empty((*labels.shape, 3), dtype=np.float64)
-    out[:] = empty
-    for c in np.unique(labels).tolist():
-        if c == -2:
-            continue
-        out[labels == c] = OUTLIER_RGB if c < 0 else concept_rgb(int(c))
-    return np.round(out * 255).astype(np.uint8)
+    if labels.size == 0:
+        return np.zeros((*labels.shape, 3), np.uint8)
+    lo = int(labels.min())
+    # One colour per label value, then a table lookup (one pass over the pixels).
+    lut = np.array(
+        [
+            empty if c == -2 else OUTLIER_RGB if c < 0 else concept_rgb(c)
+            for c in range(lo, int(labels.max()) + 1)
+        ],
+        dtype=np.float64,
+    )
+    return np.round(lut * 255).astype(np.uint8)[labels - lo]
 
 
 def coverage_curve(

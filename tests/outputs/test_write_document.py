@@ -53,3 +53,22 @@ def test_document_and_folder_of_a_selection(synthetic_scene, tmp_path):
     assert len(tf["train_filenames"]) == 3
     with pytest.raises(InputError, match="inside the input"):
         sel.save(Path(synthetic_scene) / "out")
+
+
+def test_artifacts_npz_round_trips_every_dtype_and_is_smaller_than_stored(tmp_path):
+    from conmax3d.outputs.write import save_npz
+
+    rng = np.random.default_rng(0)
+    arrays = {
+        "bits": (rng.random((40, 64)) < 0.1).astype(np.uint8),
+        "embeddings": rng.standard_normal((40, 8)).astype(np.float16),
+        "curve": np.linspace(0, 1, 7),
+        "empty": np.zeros((0, 3), np.int32),
+    }
+    save_npz(tmp_path / "a.npz", arrays)
+    np.savez(tmp_path / "stored.npz", **arrays)
+    with np.load(tmp_path / "a.npz") as back:
+        assert sorted(back.files) == sorted(arrays)
+        for name, a in arrays.items():
+            assert back[name].dtype == a.dtype and np.array_equal(back[name], a)
+    assert (tmp_path / "a.npz").stat().st_size < (tmp_path / "stored.npz").stat().st_size
