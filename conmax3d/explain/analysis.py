@@ -225,12 +225,17 @@ def pick_differences(run: RunData, limit: int | None = None) -> list[dict[int, n
         run: A ConMax3D run.
         limit: Only the first ``limit`` picks (None: all).
     """
-    covered = np.zeros(0, np.int64)
+    arr = run.conmax3d
+    assert arr is not None
+    labels = np.asarray(arr["seg_label"])
+    # One flag per element instead of a sorted union grown pick by pick (np.union1d and
+    # np.setdiff1d sort every time); items are sorted and distinct, so are the new ones.
+    covered = np.zeros(max(1, (int(labels.max()) + 1 if labels.size else 0) * _n_pix(run)), bool)
     out = []
     for idx in run.pick_indices[:limit]:
         items = frame_elements(run, idx)
-        out.append(concept_masks(np.setdiff1d(items, covered), _n_pix(run), run.bitmap_hw))
-        covered = np.union1d(covered, items)
+        out.append(concept_masks(items[~covered[items]], _n_pix(run), run.bitmap_hw))
+        covered[items] = True
     return out
 
 
