@@ -14,12 +14,15 @@ relative to the median over each frame's viewpoint neighbours (:func:`relative_q
 
 The quality of a frame is the product, in ``[0, 1]`` (1: as good as its neighbours).
 
-:func:`measure_frames` caches each frame's measures by its content, so that another ``k``
-decodes nothing, and measures the missing frames on every core.
+:func:`measure_frames` caches each frame's measures by its content, and the pool's
+together, so that another ``k`` decodes nothing and reads one entry, and measures the
+missing frames on every core.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -83,6 +86,9 @@ class FrameMeasures:
 MEASURES_VERSION = 1
 #: Cache namespace of the per-frame measures.
 NAMESPACE = "frame_measures"
+#: Cache namespace of a whole pool's measures in one entry: a warm call reads one file
+#: instead of one per frame (50 horns frames: 0.2 s; 5,400 frames would be about 20 s).
+POOL_NAMESPACE = "frame_measures_pool"
 STAGE = "frame quality"
 
 
@@ -111,6 +117,17 @@ def measures_key(frames: FrameSet, i: int, thumb_side: int) -> dict[str, Any]:
     return {
         "v": MEASURES_VERSION,
         "frame": frames.content_hash(i),
+        "size": list(frames.size),
+        "thumb_side": thumb_side,
+    }
+
+
+def pool_key(frames: FrameSet, indices: Sequence[int], thumb_side: int) -> dict[str, Any]:
+    """Cache key of a whole pool's measures: the frames' contents in pool order."""
+    digest = hashlib.sha256("".join(frames.content_hash(i) for i in indices).encode())
+    return {
+        "v": MEASURES_VERSION,
+        "frames": digest.hexdigest(),
         "size": list(frames.size),
         "thumb_side": thumb_side,
     }
@@ -157,6 +174,14 @@ def measure_frames(
     from conmax3d.parallel import make_executor
 
     idx = [int(i) for i in indices]
+    pkey = pool_key(frames, idx, thumb_side)
+    if cache is not None and idx:
+        found = cache.load(POOL_NAMESPACE, pkey)
+        cache.hits += found is not None
+        cache.misses += found is None
+        if found is not None:
+            progress(STAGE, len(idx), len(idx))
+            return FrameMeasures(**found)
     rows: dict[int, dict[str, np.ndarray]] = {}
     todo = []
     progress(STAGE, 0, len(idx))
@@ -192,13 +217,16 @@ def measure_frames(
             clipped=np.zeros(0),
         )
     thumbs = np.stack([rows[i]["thumb"] for i in idx]).astype(np.float32, copy=False)
-    return FrameMeasures(
+    out = FrameMeasures(
         thumbs=thumbs,
         **{
             name: np.array([float(rows[i][name]) for i in idx], dtype=np.float64)
             for name in ("sharpness", "brightness", "clipped")
         },
     )
+    if cache is not None:
+        cache.store(POOL_NAMESPACE, pkey, dataclasses.asdict(out))
+    return out
 
 
 def relative_quality(measures: FrameMeasures, neighbours: Sequence[np.ndarray]) -> np.ndarray:

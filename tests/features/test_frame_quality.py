@@ -59,13 +59,19 @@ def test_measures_are_cached_per_frame_and_a_warm_call_decodes_nothing(
     synthetic_scene, tmp_path, monkeypatch
 ):
     from conmax3d.cache import Cache
-    from conmax3d.features.frame_quality import NAMESPACE, measure_frames, measure_image
+    from conmax3d.features.frame_quality import (
+        NAMESPACE,
+        POOL_NAMESPACE,
+        measure_frames,
+        measure_image,
+    )
 
     frames = _frame_set(synthetic_scene)
     cache = Cache(tmp_path / "c")
     first = measure_frames(frames, [0, 3, 5], cache=cache, executor="local")
-    assert (cache.hits, cache.misses) == (0, 3)
+    assert (cache.hits, cache.misses) == (0, 3 + 1)  # the frames, and the pool's entry
     assert len(list((tmp_path / "c" / NAMESPACE).glob("*.npz"))) == 3
+    assert len(list((tmp_path / "c" / POOL_NAMESPACE).glob("*.npz"))) == 1
     # The reference: each frame decoded and measured directly, in pool order.
     for j, i in enumerate([0, 3, 5]):
         ref = measure_image(frames.load(i))
@@ -78,9 +84,18 @@ def test_measures_are_cached_per_frame_and_a_warm_call_decodes_nothing(
 
     monkeypatch.setattr(type(frames), "load", no_decode)
     again = measure_frames(frames, [5, 0], cache=cache)
-    assert cache.hits == 2
+    assert cache.hits == 2  # another pool: its frames' entries
     assert np.array_equal(again.thumbs, first.thumbs[[2, 0]])
     assert np.array_equal(again.clipped, first.clipped[[2, 0]])
+    # The same pool again: one entry, even with the frames' entries gone.
+    for p in (tmp_path / "c" / NAMESPACE).glob("*.npz"):
+        p.unlink()
+    hits = cache.hits
+    third = measure_frames(frames, [5, 0], cache=cache)
+    assert cache.hits == hits + 1
+    for name in ("thumbs", "sharpness", "brightness", "clipped"):
+        a, b = getattr(third, name), getattr(again, name)
+        assert a.dtype == b.dtype and np.array_equal(a, b), name
 
 
 def test_measures_on_two_workers_equal_one_process(synthetic_scene):

@@ -32,10 +32,10 @@ def test_an_interrupted_run_resumes_with_the_frames_it_finished(synthetic_scene,
     again = conmax3d.select(synthetic_scene, 3, params=FAST, cache_dir=cache, executor=ex)
     n = len(again.frames)
     # At least the 5 reported frames were kept (2 entries each); the concepts were computed
-    # once, on the second run, and so were the default's per-frame measures and its motion
-    # coordinate (stages after the one interrupted): n + 1 entries.
+    # once, on the second run, and so were the default's measures (at most one entry per
+    # frame and the pool's) and its motion coordinate (stages after the one interrupted).
     assert again.result.stats["cache_hits"] >= 2 * 5
-    assert again.result.stats["cache_misses"] <= 2 * (n - 5) + 1 + n + 1
+    assert again.result.stats["cache_misses"] <= 2 * (n - 5) + 1 + (n + 1) + 1
     ref = conmax3d.select(synthetic_scene, 3, params=FAST, use_cache=False)
     assert again.indices == ref.indices
     # A third run, another k: every stage comes from the cache.
