@@ -54,15 +54,17 @@ def _tree_digest(path: Path) -> str:
 
 
 _CHILD_PEAK: dict[str, object] = {"mib": 0.0, "test": None}
+_OWN_PEAK: dict[str, object] = {"mib": 0.0, "test": None}
 
 
 def pytest_runtest_teardown(item) -> None:  # type: ignore[no-untyped-def]
-    """Remember the test after which the largest child process's peak first rose."""
+    """Remember the tests after which this process's and the largest child's peaks rose."""
     import resource
 
-    child = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
-    if child > float(_CHILD_PEAK["mib"]):  # type: ignore[arg-type]
-        _CHILD_PEAK.update(mib=child, test=item.nodeid)
+    for peak, who in ((_OWN_PEAK, resource.RUSAGE_SELF), (_CHILD_PEAK, resource.RUSAGE_CHILDREN)):
+        mib = resource.getrusage(who).ru_maxrss / 1024
+        if mib > float(peak["mib"]):  # type: ignore[arg-type]
+            peak.update(mib=mib, test=item.nodeid)
 
 
 def pytest_terminal_summary(terminalreporter) -> None:  # type: ignore[no-untyped-def]
@@ -76,7 +78,11 @@ def pytest_terminal_summary(terminalreporter) -> None:  # type: ignore[no-untype
 
     own = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB on Linux
     child = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
-    where = f" (in {_CHILD_PEAK['test']})" if _CHILD_PEAK["test"] else ""
+
+    def where(peak: dict[str, object]) -> str:
+        return f" (in {peak['test']})" if peak["test"] else ""
+
     terminalreporter.write_line(
-        f"peak memory: test process {own:.0f} MiB, largest child process {child:.0f} MiB{where}"
+        f"peak memory: test process {own:.0f} MiB{where(_OWN_PEAK)}, "
+        f"largest child process {child:.0f} MiB{where(_CHILD_PEAK)}"
     )

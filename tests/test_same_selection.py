@@ -31,8 +31,9 @@ POSE_FREE = (
     "thumbnail",
     "sharpness",
 )
-#: conmax3d-paper embeds every segment's crop: minutes per scene on 2 cores, so two scenes.
-PAPER_SCENES = ("demo", "fern")
+#: conmax3d-paper embeds every segment's crop: minutes per scene on 2 cores, so one real
+#: scene (the demo's record stays in the fixture; it took 132 s of a 37-minute loaded run).
+PAPER_SCENES = ("fern",)
 POSED = ("fvs", "oracle-kmedian", "oracle-test")
 #: The selector of the recorded demo selection.json (the default when it was recorded).
 DEMO_METHOD = "conmax3d-concepts"

@@ -192,10 +192,16 @@ def test_bench_triangulates_a_posed_scene_without_points(tmp_path: Path) -> None
     assert info["points"] == "random" and "triangulation" not in info
 
 
-@pytest.mark.slow  # triangulation of 67 frames (about 1.3 CPU min) and a short training
+@pytest.mark.slow  # triangulation of 67 frames (about 30 s) and a short training
 def test_fox_reconstructs_from_triangulated_points(shared_data: Path, tmp_path: Path) -> None:
     """instant-ngp fox (nerfstudio, no points) through the bench's scene path: uniform 20
-    picks, holdout every 8th, 500 iterations at long side 126."""
+    picks, holdout every 8th, 500 iterations at long side 126.
+
+    The points come from cheaper options than the bench's default (sequential matching of
+    features at 320 px instead of every pair at 640 px). On the 2-core machine under load,
+    the test took 670 s with the default; these triangulate in 30 s (3,490 points, 0.40 px
+    reprojection error) and the training still reaches 26.1 dB (measured once).
+    """
     from conmax3d.bench.harness.config import holdout_split
     from conmax3d.bench.metrics.image import evaluate
     from conmax3d.bench.splat.backends import SplatCPU
@@ -203,8 +209,9 @@ def test_fox_reconstructs_from_triangulated_points(shared_data: Path, tmp_path: 
     from conmax3d.pipeline.select import select
 
     scene = shared_data / "instant_ngp" / "fox"
-    frames, info = attach_points(scene, open_source(scene), TriangulationOptions(), tmp_path)
-    assert info["n_points"] > 5000 and info["mean_reprojection_error"] < 1.0
+    opts = TriangulationOptions(max_side=320, exhaustive_max=2)
+    frames, info = attach_points(scene, open_source(scene), opts, tmp_path)
+    assert info["n_points"] > 3000 and info["mean_reprojection_error"] < 1.0
     pool, test = holdout_split(frames.names, 8, 0)
     picks = select(frames, 20, method="uniform", pool=pool).indices
     bs = build_bench_scene(frames, picks, test, long_side=126)
