@@ -57,9 +57,25 @@ _CHILD_PEAK: dict[str, object] = {"mib": 0.0, "test": None}
 _OWN_PEAK: dict[str, object] = {"mib": 0.0, "test": None}
 
 
+def _trim_heap() -> None:
+    """Give the heap's free pages back to the system (glibc keeps them after large frees),
+    so that later tests, and the worker pools they fork, do not carry them."""
+    import ctypes
+    import ctypes.util
+
+    name = ctypes.util.find_library("c")
+    if name:
+        try:
+            ctypes.CDLL(name).malloc_trim(0)
+        except (OSError, AttributeError):  # not glibc
+            pass
+
+
 def pytest_runtest_teardown(item) -> None:  # type: ignore[no-untyped-def]
     """Remember the tests after which this process's and the largest child's peaks rose."""
     import resource
+
+    _trim_heap()
 
     for peak, who in ((_OWN_PEAK, resource.RUSAGE_SELF), (_CHILD_PEAK, resource.RUSAGE_CHILDREN)):
         mib = resource.getrusage(who).ru_maxrss / 1024

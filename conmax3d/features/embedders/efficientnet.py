@@ -91,7 +91,9 @@ class EfficientNetEmbedder:
         max_side: In ``pool`` mode, frames with a longer side are downscaled to it first.
         normalization: Input convention: ``"tflite"`` ((x - 127) / 128, the weights'
             training convention) or ``"imagenet"`` (mean/std).
-        batch_size: Segment images per forward pass in ``crop`` mode (memory only).
+        batch_size: Segment images per forward pass in ``crop`` mode (memory only: 16
+            needs 409 MiB above the model on a fern frame, 32 needed 561 MiB, for the same
+            CPU time and the same embeddings to the bit; 8 costs 30% more CPU).
         device: ``"cpu"``, ``"auto"`` (CUDA when available), ``"cuda"`` or ``"cuda:N"``.
     """
 
@@ -99,7 +101,7 @@ class EfficientNetEmbedder:
     size: int = 224
     max_side: int = 1024
     normalization: str = "tflite"
-    batch_size: int = field(default=32, metadata={"runtime": True})
+    batch_size: int = field(default=16, metadata={"runtime": True})
     device: str = field(default="cpu", metadata={"runtime": True})
 
     name: ClassVar[str] = "efficientnet"
