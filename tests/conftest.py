@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -57,18 +59,30 @@ _CHILD_PEAK: dict[str, object] = {"mib": 0.0, "test": None}
 _OWN_PEAK: dict[str, object] = {"mib": 0.0, "test": None}
 
 
-def _trim_heap() -> None:
-    """Give the heap's free pages back to the system (glibc keeps them after large frees),
-    so that later tests, and the worker pools they fork, do not carry them."""
+@functools.cache
+def _libc() -> Any:
+    """glibc, or None (looked up once: ``find_library`` runs a subprocess)."""
     import ctypes
     import ctypes.util
 
     name = ctypes.util.find_library("c")
-    if name:
-        try:
-            ctypes.CDLL(name).malloc_trim(0)
-        except (OSError, AttributeError):  # not glibc
-            pass
+    try:
+        lib = ctypes.CDLL(name) if name else None
+        return lib if lib is not None and hasattr(lib, "malloc_trim") else None
+    except OSError:
+        return None
+
+
+def _trim_heap() -> None:
+    """Give the heap's free pages back to the system after each test (glibc keeps them).
+
+    Meant to keep later tests, and the worker pools they fork, from carrying them; on a
+    subset run no effect was measurable (the crop embedder's batch size is what took the
+    largest child under 2 GB), and it costs nothing measurable.
+    """
+    lib = _libc()
+    if lib is not None:
+        lib.malloc_trim(0)
 
 
 def pytest_runtest_teardown(item) -> None:  # type: ignore[no-untyped-def]

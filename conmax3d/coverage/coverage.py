@@ -28,6 +28,12 @@ def element_dtype(n_elements: int) -> type[np.signedinteger]:
     return np.int32 if n_elements <= np.iinfo(np.int32).max else np.int64
 
 
+def element_count(seg_label: np.ndarray, n_pix: int) -> int:
+    """Number of (concept, cell) element ids for these labels (at least 1)."""
+    n_concepts = int(seg_label.max()) + 1 if seg_label.size else 0
+    return max(1, n_concepts * n_pix)
+
+
 def concept_elements(
     seg_frame: np.ndarray, seg_label: np.ndarray, bits: np.ndarray, n_pix: int, n_frames: int
 ) -> tuple[list[np.ndarray], int]:
@@ -46,8 +52,7 @@ def concept_elements(
         ``(items, n_elements)``: ``items[i]`` the sorted unique element ids of frame ``i``
         (int32 when they fit, see :func:`element_dtype`).
     """
-    n_concepts = int(seg_label.max()) + 1 if seg_label.size else 0
-    n_el = max(1, n_concepts * n_pix)
+    n_el = element_count(seg_label, n_pix)
     dtype = element_dtype(n_el)
     items = [np.zeros(0, dtype) for _ in range(n_frames)]
     # One frame at a time (its segments in table order), so only one frame's per-segment

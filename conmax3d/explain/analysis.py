@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from conmax3d.coverage.coverage import concept_elements, concept_masks
+from conmax3d.coverage.coverage import concept_elements, concept_masks, element_count
 from conmax3d.explain.rundata import RunData
 
 #: Colour of outlier masks in every figure.
@@ -227,10 +227,9 @@ def pick_differences(run: RunData, limit: int | None = None) -> list[dict[int, n
     """
     arr = run.conmax3d
     assert arr is not None
-    labels = np.asarray(arr["seg_label"])
     # One flag per element instead of a sorted union grown pick by pick (np.union1d and
     # np.setdiff1d sort every time); items are sorted and distinct, so are the new ones.
-    covered = np.zeros(max(1, (int(labels.max()) + 1 if labels.size else 0) * _n_pix(run)), bool)
+    covered = np.zeros(element_count(np.asarray(arr["seg_label"]), _n_pix(run)), bool)
     out = []
     for idx in run.pick_indices[:limit]:
         items = frame_elements(run, idx)

@@ -122,12 +122,16 @@ def measures_key(frames: FrameSet, i: int, thumb_side: int) -> dict[str, Any]:
     }
 
 
+def pool_digest(frames: FrameSet, indices: Sequence[int]) -> str:
+    """Digest of the frames' contents in pool order (the key of what a whole pool gives)."""
+    return hashlib.sha256("".join(frames.content_hash(i) for i in indices).encode()).hexdigest()
+
+
 def pool_key(frames: FrameSet, indices: Sequence[int], thumb_side: int) -> dict[str, Any]:
     """Cache key of a whole pool's measures: the frames' contents in pool order."""
-    digest = hashlib.sha256("".join(frames.content_hash(i) for i in indices).encode())
     return {
         "v": MEASURES_VERSION,
-        "frames": digest.hexdigest(),
+        "frames": pool_digest(frames, indices),
         "size": list(frames.size),
         "thumb_side": thumb_side,
     }

@@ -23,7 +23,6 @@ captures", the pose-proximity pre-screen) has the measurements behind the defaul
 
 from __future__ import annotations
 
-import hashlib
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -49,7 +48,7 @@ from conmax3d.coverage.viewpoint import (
     viewpoint_elements,
 )
 from conmax3d.errors import check_choice, check_float, check_int
-from conmax3d.features.frame_quality import measure_frames, relative_quality
+from conmax3d.features.frame_quality import measure_frames, pool_digest, relative_quality
 from conmax3d.features.motion import keyframe_motion, step_motion
 from conmax3d.registry import SELECTORS
 from conmax3d.selectors.base import SelectContext
@@ -176,9 +175,7 @@ class ConMax3DView(ConMax3D):
             "motion": self.motion,
             "size": list(frames.size),
             "thumb_side": self.thumb_side,
-            "frames": hashlib.sha256(
-                "".join(frames.content_hash(i) for i in pool).encode()
-            ).hexdigest(),
+            "frames": pool_digest(frames, pool),
         }
 
         def coordinate_of(thumbs: np.ndarray) -> np.ndarray:
