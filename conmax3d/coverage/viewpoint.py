@@ -211,6 +211,27 @@ def path_steps(coordinate: np.ndarray) -> np.ndarray:
     return np.abs(m[:-1] - m[1:])
 
 
+def blend_with_index(coordinate: np.ndarray, eps: float, share: float) -> np.ndarray:
+    """``(N,)`` motion coordinate mixed with the count of frames that moved.
+
+    ``(1 - share) * m / m_end + share * g / g_end``, in the units of ``m`` (times
+    ``m_end``), where ``g`` counts the steps longer than ``eps``: a pause (steps within
+    ``eps``) adds to neither part, and on a capture photographed at even viewpoint steps,
+    where the image motion between photos varies with the scene's depth, ``g`` is the
+    photo index. ``share = 0`` returns ``coordinate`` unchanged.
+    """
+    m = _check_path(coordinate)
+    if share <= 0 or len(m) < 2:
+        return m
+    moved = np.concatenate([[0.0], np.cumsum(path_steps(m) > eps)])
+    extent, count = float(m[-1] - m[0]), float(moved[-1])
+    if count == 0:
+        return m
+    base = (m - m[0]) / extent if extent > 0 else moved / count
+    scale = extent if extent > 0 else 1.0
+    return m[0] + scale * ((1.0 - share) * base + share * moved / count)
+
+
 def path_duplicate_groups(coordinate: np.ndarray, eps: float) -> np.ndarray:
     """:func:`duplicate_groups` of ``motion_distances(coordinate)`` in capture order."""
     return _chained(path_steps(coordinate), eps)

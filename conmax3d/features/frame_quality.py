@@ -146,6 +146,11 @@ def measure_task(shared: MeasureShared, i: int) -> dict[str, np.ndarray]:
     return store_measures(shared.cache, shared.frames, i, shared.frames.load(i), shared.thumb_side)
 
 
+def has_measures(cache: Cache, frames: FrameSet, i: int, thumb_side: int) -> bool:
+    """Whether frame ``i``'s measures are cached already (not counted as a hit or miss)."""
+    return cache.path(NAMESPACE, measures_key(frames, i, thumb_side)).is_file()
+
+
 def store_measures(
     cache: Cache | None, frames: FrameSet, i: int, image: np.ndarray, thumb_side: int
 ) -> dict[str, np.ndarray]:

@@ -60,19 +60,19 @@ def frame_task(shared: FrameShared, i: int) -> dict[str, Any]:
         segment), ``thumb``, ``timings`` (seconds decoding, segmenting, embedding) and the
         cache ``hits`` and ``misses`` of this frame.
     """
-    from conmax3d.features.frame_quality import store_measures
+    from conmax3d.features.frame_quality import has_measures, store_measures
     from conmax3d.features.segments import (
-        _frame_segments,
-        _LazyFrame,
+        LazyFrame,
         downsample_masks,
+        frame_segments,
         pack_bitmaps,
     )
 
     t = {"decode": 0.0, "segment": 0.0, "embed": 0.0}
     cache = shared.cache
     hits0, misses0 = (cache.hits, cache.misses) if cache is not None else (0, 0)
-    image = _LazyFrame(shared.frames, i, t)
-    masks, thumb, emb = _frame_segments(
+    image = LazyFrame(shared.frames, i, t)
+    masks, thumb, emb = frame_segments(
         shared.frames,
         i,
         shared.segmenter,
@@ -84,9 +84,15 @@ def frame_task(shared: FrameShared, i: int) -> dict[str, Any]:
         t,
         image,
     )
-    if shared.measure_side is not None and cache is not None and image.decoded:
+    side = shared.measure_side
+    if (
+        side is not None
+        and cache is not None
+        and image.decoded
+        and not has_measures(cache, shared.frames, i, side)
+    ):
         t0 = time.perf_counter()
-        store_measures(cache, shared.frames, i, image.get(), shared.measure_side)
+        store_measures(cache, shared.frames, i, image.get(), side)
         t["measure"] = time.perf_counter() - t0
     hits, misses = 0, 0
     if cache is not None:

@@ -106,7 +106,7 @@ def downsample_image(image: np.ndarray, hw: tuple[int, int]) -> np.ndarray:
     return np.round(blocks.mean(axis=(1, 3))).astype(np.uint8)
 
 
-class _LazyFrame:
+class LazyFrame:
     """Decodes frame ``i`` on first use only, so that cache hits decode nothing."""
 
     def __init__(self, frames: FrameSet, index: int, timings: dict[str, float]) -> None:
@@ -126,7 +126,7 @@ class _LazyFrame:
         return self._image
 
 
-def _frame_segments(
+def frame_segments(
     frames: FrameSet,
     i: int,
     segmenter: Segmenter,
@@ -136,14 +136,14 @@ def _frame_segments(
     emb_key: dict[str, Any],
     cache: Cache | None,
     t: dict[str, float],
-    image: _LazyFrame | None = None,
+    image: LazyFrame | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Masks ``(n, H, W)``, thumbnail and embeddings of frame ``i``, through the cache.
 
     ``image`` is the frame, decoded on first use (default: a new one).
     """
     h = frames.content_hash(i)
-    image = _LazyFrame(frames, i, t) if image is None else image
+    image = LazyFrame(frames, i, t) if image is None else image
 
     def run_segment() -> dict[str, np.ndarray]:
         img = image.get()

@@ -35,6 +35,7 @@ from conmax3d.coverage.objective import Term
 from conmax3d.coverage.spread import appearance_descriptors
 from conmax3d.coverage.viewpoint import (
     appearance_distances,
+    blend_with_index,
     duplicate_groups,
     frame_weights,
     motion_distances,
@@ -127,6 +128,10 @@ class ConMax3DView(ConMax3D):
             partition matroid, so a still pause, which adds no motion, lies in one segment), the
             objective choosing the frame of each; ``"free"``: the near-duplicate groups
             only. Without capture order both are ``"free"``.
+        index_share: In capture order, the share of the frame count in the viewpoint
+            coordinate (:func:`conmax3d.coverage.viewpoint.blend_with_index`; 0: the image
+            motion alone, 1: the count of frames that moved, which is even spacing in
+            capture order with pauses left out).
     """
 
     view: float = 1.0
@@ -137,6 +142,7 @@ class ConMax3DView(ConMax3D):
     thumb_side: int = 128
     spacing: str = "segments"
     motion: str = "keyframe"
+    index_share: float = 0.0
     name: str = field(default="conmax3d", init=False)
 
     def __post_init__(self) -> None:
@@ -148,6 +154,7 @@ class ConMax3DView(ConMax3D):
         check_int("thumb_side", self.thumb_side, low=16)
         check_choice("spacing", self.spacing, SPACINGS)
         check_choice("motion", self.motion, MOTIONS)
+        check_float("index_share", self.index_share, low=0.0, high=1.0)
 
     def concept_min_cluster_size(self, n_frames: int) -> int | None:
         if self.min_cluster_size is not None:
@@ -189,7 +196,11 @@ class ConMax3DView(ConMax3D):
             )["coordinate"]
 
         geo = viewpoint_geometry(
-            m.thumbs, order=self.order, duplicate=self.duplicate, coordinate_of=coordinate_of
+            m.thumbs,
+            order=self.order,
+            duplicate=self.duplicate,
+            coordinate_of=coordinate_of,
+            index_share=self.index_share,
         )
         quality = None
         levels = np.zeros(len(pool), np.int64)
@@ -293,6 +304,7 @@ def viewpoint_geometry(
     duplicate: float,
     motion: str = "keyframe",
     coordinate_of: Callable[[np.ndarray], np.ndarray] | None = None,
+    index_share: float = 0.0,
 ) -> ViewGeometry:
     """Distances, order, near-duplicate groups and frame weights of grey thumbnails.
 
@@ -303,6 +315,7 @@ def viewpoint_geometry(
         motion: ``"keyframe"`` or ``"steps"`` (see :class:`ConMax3DView`).
         coordinate_of: Computes the motion coordinate of ``thumbs`` (default
             :func:`motion_coordinate` with ``motion``; the selector passes a cached one).
+        index_share: Share of the frame count in the coordinate (see :class:`ConMax3DView`).
     """
     n = len(thumbs)
     desc = appearance_descriptors(np.asarray(thumbs))
@@ -312,6 +325,10 @@ def viewpoint_geometry(
         c = np.asarray(compute(np.asarray(thumbs)), dtype=np.float64)
         steps = path_steps(c)
         eps = duplicate * float(np.median(steps)) if len(steps) else 0.0
+        if index_share > 0:
+            c = blend_with_index(c, eps, index_share)
+            steps = path_steps(c)
+            eps = duplicate * float(np.median(steps)) if len(steps) else 0.0
         groups = path_duplicate_groups(c, eps) if duplicate > 0 else np.arange(n)
         return ViewGeometry(True, groups, path_frame_weights(c, groups), coordinate=c)
     dist = appearance_distances(desc)

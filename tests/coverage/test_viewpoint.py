@@ -158,3 +158,31 @@ def test_path_functions_refuse_a_coordinate_that_goes_back():
 
     with pytest.raises(ValueError, match="non-decreasing"):
         path_neighbours(np.array([0.0, 2.0, 1.0]), 2)
+
+
+def test_blend_with_index_exact():
+    from conmax3d.coverage.viewpoint import blend_with_index
+
+    m = np.array([0.0, 1.0, 1.0, 1.0, 3.0])  # a pause at frames 1-3
+    assert np.array_equal(blend_with_index(m, 0.1, 0.0), m)
+    # steps 1, 0, 0, 2: three frames moved... of which two steps exceed eps
+    assert np.allclose(blend_with_index(m, 0.1, 1.0), [0.0, 1.5, 1.5, 1.5, 3.0])
+    assert np.allclose(blend_with_index(m, 0.1, 0.5), [0.0, 1.25, 1.25, 1.25, 3.0])
+    # no motion at all: the frames that moved (none) cannot spread anything
+    assert np.array_equal(blend_with_index(np.zeros(4), 0.0, 1.0), np.zeros(4))
+
+
+def test_blend_with_index_keeps_a_pause_flat_and_spaces_photos_evenly():
+    from conmax3d.coverage.viewpoint import blend_with_index, path_steps
+
+    rng = np.random.default_rng(0)
+    steps = rng.uniform(0.2, 2.0, 40)  # even photo steps whose image motion varies
+    steps[10:20] = 0.0  # and a pause
+    m = np.concatenate([[0.0], np.cumsum(steps)])
+    for share in (0.25, 0.5, 1.0):
+        b = blend_with_index(m, 0.05, share)
+        assert np.all(np.diff(b) >= 0) and b[0] == m[0] and np.isclose(b[-1], m[-1])
+        assert np.all(path_steps(b)[10:20] == 0.0)
+    moving = path_steps(blend_with_index(m, 0.05, 1.0))
+    moving = moving[moving > 0]
+    assert np.allclose(moving, moving[0])  # index spacing: every photo step is equal

@@ -219,3 +219,52 @@ def test_capture_order_geometry_keeps_no_square_matrix():
     assert np.array_equal(
         np.stack(geo.neighbours(9)), np.argsort(geo.dist, axis=1, kind="stable")[:, :9]
     )
+
+
+def test_index_share_spaces_the_segments_by_frame_count():
+    from conmax3d.selectors.motion import motion_segments
+
+    t = _walk(30, pause=15)
+    plain = viewpoint_geometry(t, order="capture", duplicate=0.25)
+    blended = viewpoint_geometry(t, order="capture", duplicate=0.25, index_share=1.0)
+    # the pause stays one near-duplicate group, and weighs no more than before
+    assert len(np.unique(blended.groups[15:31])) == 1
+    assert blended.weights[15:31].sum() <= 2.5 * np.median(blended.weights)
+    assert plain.coordinate is not None and blended.coordinate is not None
+    segs = motion_segments(blended.from_first(), 5)
+    sizes = [len([i for i in s if not 15 < i <= 30]) for s in segs]  # moving frames
+    assert max(sizes) - min(sizes) <= 1
+    with pytest.raises(UsageError, match="index_share"):
+        ConMax3DView(index_share=1.5)
+
+
+def test_a_frame_decoded_again_keeps_its_cached_measures(synthetic_scene, tmp_path, monkeypatch):
+    """New embeddings decode every frame again, but the measures stay as they were."""
+    from conmax3d.features import frame_quality
+    from conmax3d.parallel import LocalExecutor
+    from conmax3d.sources import open_source
+    from conmax3d.sources.base import FrameSet
+
+    run = {"cache_dir": tmp_path, "executor": LocalExecutor(workers=1)}
+    first = conmax3d.select(synthetic_scene, 3, params={"embedder": "color", "dims": 4}, **run)
+    stored: list[int] = []
+    store = frame_quality.store_measures
+
+    def counted(cache, frames, i, image, side):
+        stored.append(i)
+        return store(cache, frames, i, image, side)
+
+    monkeypatch.setattr(frame_quality, "store_measures", counted)
+    loads: list[int] = []
+    load = FrameSet.load
+
+    def counted_load(self, index):
+        loads.append(index)
+        return load(self, index)
+
+    monkeypatch.setattr(FrameSet, "load", counted_load)
+    new = {"embedder": "color", "embedder_params": {"color_bins": 4}, "dims": 4}
+    again = conmax3d.select(synthetic_scene, 3, params=new, **run)
+    assert sorted(loads) == list(range(len(open_source(synthetic_scene))))
+    assert stored == []
+    assert again.result.stats["quality_median"] == first.result.stats["quality_median"]
