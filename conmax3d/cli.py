@@ -16,6 +16,7 @@ from typing import Any
 
 from conmax3d._version import __version__
 from conmax3d.errors import ConMax3DError, UsageError
+from conmax3d.parallel.allocator import keep_freed_memory
 from conmax3d.pipeline.select import (
     AUTO_COVERAGE,
     AUTO_K_MAX,
@@ -533,6 +534,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as exc:
         return int(exc.code or 0)
     _setup_logging(a.debug)
+    keep_freed_memory()
     handlers = {"select": cmd_select, "report": cmd_report, "list": cmd_list, "bench": cmd_bench}
     try:
         return handlers[a.command](a)
