@@ -3,9 +3,8 @@
 Each frame allocates and frees arrays of a few megabytes (the image, its masks, the
 network's activations). With glibc's defaults those are mapped fresh for each frame and
 their pages faulted in again (``mmap`` above a threshold that starts at 128 KiB, and heap
-tops over 128 KiB returned to the system), which cost 0.33-0.55 million page faults and
-1.2-2.1 CPU s of system time on 20 horns frames, besides slower first touches. Raising both
-thresholds lets the allocator reuse the pages (docs/benchmarks.md, "The allocator").
+tops over 128 KiB returned to the system). Raising both thresholds lets the allocator reuse
+the pages (measurements: docs/benchmarks.md, "The allocator's thresholds").
 :func:`keep_freed_memory` is called by the CLI, once per process; forked workers inherit it.
 A library caller may call it too. Elsewhere than glibc it does nothing.
 """
