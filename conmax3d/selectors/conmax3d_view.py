@@ -220,7 +220,7 @@ class ConMax3DView(ConMax3D):
         groups = -1 - np.arange(n)  # frames outside the pool: a group each
         groups[pool] = local_groups
         stats: dict[str, Any] = {
-            "viewpoint_distance": (f"{self.motion} image motion" if ordered else "appearance"),
+            "viewpoint_distance": _distance_name(ordered, self.motion, self.index_share),
             "n_duplicate_groups": len(np.unique(local_groups)),
         }
         if quality is not None:
@@ -234,6 +234,17 @@ class ConMax3DView(ConMax3D):
             stats=stats,
             timings={"frame quality": t1 - t0, "viewpoint": time.perf_counter() - t1},
         )
+
+
+def _distance_name(ordered: bool, motion: str, index_share: float) -> str:
+    """What the viewpoint distance is, as selection.json and the report name it."""
+    if not ordered:
+        return "appearance"
+    if index_share <= 0:
+        return f"{motion} image motion"
+    if index_share >= 1:
+        return "frames that moved"
+    return f"{motion} image motion + frames that moved ({index_share:g})"
 
 
 # Its name until 2026-12-16: old configs, bench records and the benchmark tables use it.

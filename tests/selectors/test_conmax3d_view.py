@@ -236,6 +236,13 @@ def test_index_share_spaces_the_segments_by_frame_count():
     assert max(sizes) - min(sizes) <= 1
     with pytest.raises(UsageError, match="index_share"):
         ConMax3DView(index_share=1.5)
+    from conmax3d.selectors.conmax3d_view import _distance_name
+
+    assert _distance_name(True, "keyframe", 0.0) == "keyframe image motion"
+    assert (
+        _distance_name(True, "keyframe", 0.5) == "keyframe image motion + frames that moved (0.5)"
+    )
+    assert _distance_name(False, "keyframe", 0.5) == "appearance"
 
 
 def test_a_frame_decoded_again_keeps_its_cached_measures(synthetic_scene, tmp_path, monkeypatch):
