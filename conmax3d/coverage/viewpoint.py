@@ -225,11 +225,9 @@ def blend_with_index(coordinate: np.ndarray, eps: float, share: float) -> np.nda
         return m
     moved = np.concatenate([[0.0], np.cumsum(path_steps(m) > eps)])
     extent, count = float(m[-1] - m[0]), float(moved[-1])
-    if count == 0:
+    if count == 0:  # no step beyond eps (so no extent beyond a few eps): nothing to spread
         return m
-    base = (m - m[0]) / extent if extent > 0 else moved / count
-    scale = extent if extent > 0 else 1.0
-    return m[0] + scale * ((1.0 - share) * base + share * moved / count)
+    return m[0] + (1.0 - share) * (m - m[0]) + share * extent * moved / count
 
 
 def path_duplicate_groups(coordinate: np.ndarray, eps: float) -> np.ndarray:
