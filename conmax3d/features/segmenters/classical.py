@@ -24,6 +24,28 @@ from conmax3d.features.segmenters.base import drop_small_masks, labels_to_masks
 from conmax3d.registry import SEGMENTERS
 
 
+def downscale(image: np.ndarray, long_side: int) -> np.ndarray:
+    """``image`` box-filtered down to ``long_side`` (returned as it is when not larger)."""
+    from PIL import Image
+
+    h, w = image.shape[:2]
+    if max(h, w) <= long_side:
+        return image
+    s = long_side / max(h, w)
+    size = (max(1, round(w * s)), max(1, round(h * s)))
+    return np.asarray(Image.fromarray(image).resize(size, Image.Resampling.BOX))
+
+
+def upscale_labels(labels: np.ndarray, hw: tuple[int, int]) -> np.ndarray:
+    """A label image scaled to ``hw`` by nearest sampling of the pixel centres."""
+    h, w = labels.shape
+    if (h, w) == tuple(hw):
+        return labels
+    rows = np.minimum(((np.arange(hw[0]) + 0.5) * h / hw[0]).astype(np.int64), h - 1)
+    cols = np.minimum(((np.arange(hw[1]) + 0.5) * w / hw[1]).astype(np.int64), w - 1)
+    return labels[np.ix_(rows, cols)]
+
+
 def masks_from_labels(labels: np.ndarray) -> np.ndarray:
     """Masks of a label image, largest first, without those under ``sqrt(H * W)`` pixels."""
     return drop_small_masks(sort_by_area(labels_to_masks(labels)))
@@ -39,11 +61,16 @@ class FelzenszwalbSegmenter:
         sigma: Gaussian smoothing (pixels) before building the graph.
         min_size_frac: Regions smaller than this fraction of ``H * W`` are merged into their
             most similar neighbour (skimage's ``min_size``, made resolution-independent).
+        work_side: Segment a copy of the image downscaled to this long side and scale the
+            labels back up (nearest), so the masks keep the image's size; 0: the image as
+            it is. The graph's cost grows with the pixels, so 252 for a 504-pixel frame is
+            about 5x cheaper (docs/benchmarks.md, "Segmenting at half size").
     """
 
     scale: float = 300.0
     sigma: float = 0.8
     min_size_frac: float = 0.008
+    work_side: int = 0
 
     name: ClassVar[str] = "felzenszwalb"
 
@@ -51,6 +78,7 @@ class FelzenszwalbSegmenter:
         self.scale = check_float("scale", self.scale, low=0.0, low_open=True)
         self.sigma = check_float("sigma", self.sigma, low=0.0)
         self.min_size_frac = check_float("min_size_frac", self.min_size_frac, low=0.0, high=0.5)
+        self.work_side = check_int("work_side", self.work_side, low=0)
 
     def min_size(self, height: int, width: int) -> int:
         """skimage's ``min_size`` (pixels) for an image of ``height`` x ``width``."""
@@ -61,18 +89,22 @@ class FelzenszwalbSegmenter:
         from skimage.segmentation import felzenszwalb
 
         image = check_image(image)
+        small = downscale(image, self.work_side) if self.work_side else image
         labels = felzenszwalb(
-            image,
+            small,
             scale=self.scale,
             sigma=self.sigma,
-            min_size=self.min_size(*image.shape[:2]),
+            min_size=self.min_size(*small.shape[:2]),
             channel_axis=-1,
         )
-        return masks_from_labels(labels)
+        return masks_from_labels(upscale_labels(labels, image.shape[:2]))
 
     def params(self) -> dict[str, Any]:
         """Parameters that change the output, with the segmenter's name."""
-        return component_params(self)
+        p = component_params(self)
+        if not self.work_side:  # keyed only when set: older cache entries stay valid
+            del p["work_side"]
+        return p
 
 
 @SEGMENTERS.register("slic")

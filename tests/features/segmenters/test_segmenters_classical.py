@@ -95,3 +95,39 @@ def test_slic_default_count_on_real_frame(llff_frames):
     for scene, images in llff_frames.items():
         masks = SlicSegmenter().segment(images[0])
         assert 15 <= masks.shape[0] <= 45, (scene, masks.shape[0])
+
+
+def test_upscale_labels_exact():
+    from conmax3d.features.segmenters.classical import upscale_labels
+
+    labels = np.array([[0, 1], [2, 3]])
+    assert upscale_labels(labels, (4, 4)).tolist() == [
+        [0, 0, 1, 1],
+        [0, 0, 1, 1],
+        [2, 2, 3, 3],
+        [2, 2, 3, 3],
+    ]
+    assert upscale_labels(labels, (2, 2)) is labels
+    assert upscale_labels(labels, (3, 5)).shape == (3, 5)
+
+
+def test_work_side_segments_a_smaller_copy_into_full_size_masks(llff_frames):
+    full, half = FelzenszwalbSegmenter(), FelzenszwalbSegmenter(work_side=252)
+    for scene, images in llff_frames.items():
+        for img in images:
+            a, b = full.segment(img), half.segment(img)
+            assert b.shape[1:] == img.shape[:2]
+            assert b.sum(0).max() == 1 and b.sum() == img.shape[0] * img.shape[1]
+            # as many regions as at full size, give or take (Felzenszwalb's regions move with
+            # the resolution: docs/benchmarks.md, "Segmenting at half size")
+            assert 0.6 <= b.shape[0] / a.shape[0] <= 1.6, (scene, a.shape[0], b.shape[0])
+    # an image no larger than work_side is segmented as it is
+    small = llff_frames["fern"][0][:200, :250]
+    assert np.array_equal(FelzenszwalbSegmenter(work_side=252).segment(small), full.segment(small))
+
+
+def test_work_side_is_keyed_only_when_set():
+    assert "work_side" not in FelzenszwalbSegmenter().params()
+    assert FelzenszwalbSegmenter(work_side=252).params()["work_side"] == 252
+    with pytest.raises(Exception, match="work_side"):
+        FelzenszwalbSegmenter(work_side=-1)
