@@ -5,7 +5,9 @@
 change of behaviour, and say so in the commit). The demo scene's selection.json is compared
 too, apart from the fields that change from run to run (time, timings, paths). Issue 12
 renamed the concept-only selector, recorded as ``conmax3d``, to ``conmax3d-concepts`` (the
-records moved with it, unchanged) and added the new default ``conmax3d``'s picks.
+records moved with it, unchanged) and added the new default ``conmax3d``'s picks. Re-recorded
+on 2026-12-18 with unchanged code: a fresh machine's packages moved the concept-only
+selectors' picks (docs/benchmarks.md, "Same picks on a new machine").
 """
 
 from __future__ import annotations
@@ -32,13 +34,15 @@ POSE_FREE = (
     "sharpness",
 )
 #: conmax3d-paper embeds every segment's crop: minutes per scene on 2 cores, so one real
-#: scene (the demo's record stays in the fixture; it took 132 s of a 37-minute loaded run).
+#: scene (the demo took 132 s of a 37-minute loaded run).
 PAPER_SCENES = ("fern",)
 POSED = ("fvs", "oracle-kmedian", "oracle-test")
 #: The selector of the recorded demo selection.json (the default when it was recorded).
 DEMO_METHOD = "conmax3d-concepts"
 #: Varying fields of selection.json: the clock, the machine's paths and the cache counters.
 VOLATILE = ("created", "timings")
+#: Fields added to selection.json after the demo's record was made.
+LATER_FIELDS = ("objective_unit", "k_auto", "registration", "view_curve")
 
 
 def _data_dir() -> Path:
@@ -96,7 +100,10 @@ def record(tmp: Path, cache: Path) -> dict[str, Any]:
     for s, m in cases():
         picks[f"{s}/{m}"] = run_case(s, m, cache)
         print(s, m, picks[f"{s}/{m}"], flush=True)
-    return {"k": K, "picks": picks, "demo_selection": demo_document(tmp, cache)}
+    demo = demo_document(tmp, cache)
+    for later in LATER_FIELDS:  # checked on their own by test_same_demo_selection_json
+        demo.pop(later, None)
+    return {"k": K, "picks": picks, "demo_selection": demo}
 
 
 def _params() -> list[Any]:
