@@ -334,16 +334,19 @@ def viewpoint_geometry(
     if ordered:
         compute = coordinate_of or (lambda t: motion_coordinate(t, motion))
         c = np.asarray(compute(np.asarray(thumbs)), dtype=np.float64)
-        steps = path_steps(c)
-        eps = duplicate * float(np.median(steps)) if len(steps) else 0.0
+        eps = _duplicate_eps(path_steps(c), duplicate)
         if index_share > 0:
             c = blend_with_index(c, eps, index_share)
-            steps = path_steps(c)
-            eps = duplicate * float(np.median(steps)) if len(steps) else 0.0
+            eps = _duplicate_eps(path_steps(c), duplicate)
         groups = path_duplicate_groups(c, eps) if duplicate > 0 else np.arange(n)
         return ViewGeometry(True, groups, path_frame_weights(c, groups), coordinate=c)
     dist = appearance_distances(desc)
     steps = (dist + np.diag(np.full(n, np.inf))).min(axis=1) if n > 1 else np.zeros(0)
-    eps = duplicate * float(np.median(steps)) if len(steps) else 0.0
+    eps = _duplicate_eps(steps, duplicate)
     groups = duplicate_groups(dist, eps, False) if duplicate > 0 else np.arange(n)
     return ViewGeometry(False, groups, frame_weights(dist, groups, False), appearance=dist)
+
+
+def _duplicate_eps(steps: np.ndarray, duplicate: float) -> float:
+    """The near-duplicate distance: ``duplicate`` times the median step (0 without steps)."""
+    return duplicate * float(np.median(steps)) if len(steps) else 0.0

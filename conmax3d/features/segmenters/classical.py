@@ -13,7 +13,7 @@ regions), while scaling ``scale`` with the area or its square root did not.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
@@ -28,11 +28,12 @@ def downscale(image: np.ndarray, long_side: int) -> np.ndarray:
     """``image`` box-filtered down to ``long_side`` (returned as it is when not larger)."""
     from PIL import Image
 
+    from conmax3d.sources.images import target_size
+
     h, w = image.shape[:2]
-    if max(h, w) <= long_side:
+    size = target_size(w, h, long_side)
+    if size == (w, h):
         return image
-    s = long_side / max(h, w)
-    size = (max(1, round(w * s)), max(1, round(h * s)))
     return np.asarray(Image.fromarray(image).resize(size, Image.Resampling.BOX))
 
 
@@ -70,7 +71,7 @@ class FelzenszwalbSegmenter:
     scale: float = 300.0
     sigma: float = 0.8
     min_size_frac: float = 0.008
-    work_side: int = 0
+    work_side: int = field(default=0, metadata={"later": True})
 
     name: ClassVar[str] = "felzenszwalb"
 
@@ -101,10 +102,7 @@ class FelzenszwalbSegmenter:
 
     def params(self) -> dict[str, Any]:
         """Parameters that change the output, with the segmenter's name."""
-        p = component_params(self)
-        if not self.work_side:  # keyed only when set: older cache entries stay valid
-            del p["work_side"]
-        return p
+        return component_params(self)
 
 
 @SEGMENTERS.register("slic")

@@ -129,5 +129,7 @@ def test_work_side_segments_a_smaller_copy_into_full_size_masks(llff_frames):
 def test_work_side_is_keyed_only_when_set():
     assert "work_side" not in FelzenszwalbSegmenter().params()
     assert FelzenszwalbSegmenter(work_side=252).params()["work_side"] == 252
-    with pytest.raises(Exception, match="work_side"):
+    from conmax3d.errors import UsageError
+
+    with pytest.raises(UsageError, match="work_side"):
         FelzenszwalbSegmenter(work_side=-1)
