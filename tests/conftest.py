@@ -8,6 +8,7 @@ import os
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
@@ -36,6 +37,20 @@ def synthetic_scene(tmp_path_factory) -> Path:
     from conmax3d.sources.synthetic import make_synthetic_scene
 
     return make_synthetic_scene(tmp_path_factory.mktemp("synthetic"), n_frames=12, seed=0)
+
+
+@pytest.fixture
+def ties_reversed():
+    """``np.argsort`` as another CPU's SIMD sort might order ties: equal keys last first."""
+    real = np.argsort
+
+    def argsort(a, axis=-1, kind=None, order=None, **kw):
+        a = np.asarray(a)
+        if kind is None and a.ndim == 1 and order is None and not kw:
+            return a.size - 1 - real(a[::-1], kind="stable")
+        return real(a, axis=axis, kind=kind, order=order, **kw)
+
+    return argsort
 
 
 @pytest.fixture

@@ -29,6 +29,7 @@ CORE = {
     "progress",
     "progress_lines",
     "cache",
+    "determinism",
     "registry",
     "params",
     "parallel",

@@ -7,7 +7,9 @@ too, apart from the fields that change from run to run (time, timings, paths). I
 renamed the concept-only selector, recorded as ``conmax3d``, to ``conmax3d-concepts`` (the
 records moved with it, unchanged) and added the new default ``conmax3d``'s picks. Re-recorded
 on 2026-12-18 with unchanged code: a fresh machine's packages moved the concept-only
-selectors' picks (docs/benchmarks.md, "Same picks on a new machine").
+selectors' picks; and again once the cause was removed (numpy's SIMD sort orders ties by the
+CPU's instruction set, and HDBSCAN and Felzenszwalb depend on that order:
+conmax3d.determinism; docs/benchmarks.md, "Same picks on every machine").
 """
 
 from __future__ import annotations

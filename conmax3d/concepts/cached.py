@@ -18,7 +18,7 @@ from conmax3d.cache import Cache, cached
 from conmax3d.concepts.hdbscan import Concepts, cluster_concepts
 
 NAMESPACE = "concepts"
-_VERSION = 1
+_VERSION = 2  # 2: tied MST edges in a stable order (conmax3d.determinism)
 
 
 def embeddings_digest(embeddings: np.ndarray) -> str:

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from conmax3d.determinism import stable_argsort
 from conmax3d.errors import check_choice, check_int
 
 log = logging.getLogger(__name__)
@@ -137,4 +138,7 @@ def _hdbscan(x: np.ndarray, min_cluster_size: int, min_samples: int | None) -> n
 
     ms = None if min_samples is None else min(min_samples, x.shape[0])
     model = HDBSCAN(min_cluster_size=min_cluster_size, min_samples=ms, copy=True)
-    return model.fit_predict(x.astype(np.float64)).astype(np.int32)
+    # sklearn sorts the spanning tree's edges, and its clusters depend on how tied edges
+    # (frequent: an edge's weight is often a core distance) are ordered.
+    with stable_argsort("sklearn.cluster._hdbscan.hdbscan"):
+        return model.fit_predict(x.astype(np.float64)).astype(np.int32)

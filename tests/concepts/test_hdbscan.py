@@ -56,3 +56,20 @@ def test_empty_and_bad_parameters():
         cluster_concepts(np.zeros((4, 5)), n_frames=3, min_cluster_size=1)
     with pytest.raises(UsageError, match="reduce"):
         cluster_concepts(np.zeros((4, 5)), n_frames=3, reduce="umap")
+
+
+def test_concepts_do_not_depend_on_how_the_sort_orders_ties(ties_reversed, monkeypatch):
+    from sklearn.cluster import HDBSCAN
+
+    from conmax3d.concepts.hdbscan import _hdbscan
+
+    # Points on a small integer grid: their mutual-reachability distances tie everywhere.
+    x = np.random.default_rng(3).integers(0, 6, size=(120, 2)).astype(float)
+    raw = HDBSCAN(min_cluster_size=8, copy=True).fit_predict(x)
+    ours = _hdbscan(x, 8, None)
+    monkeypatch.setattr(np, "argsort", ties_reversed)
+    # sklearn as shipped changes with the tie order (what moved picks between an AVX-512
+    # and an AVX2 machine) ...
+    assert (HDBSCAN(min_cluster_size=8, copy=True).fit_predict(x) != raw).any()
+    # ... the concepts do not.
+    assert _hdbscan(x, 8, None).tolist() == ours.tolist()

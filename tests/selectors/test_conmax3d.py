@@ -3,8 +3,10 @@
 The picks below were recorded with ``conmax3d.select(scene, k, params=...)`` at commit 1d9deed,
 when ``conmax3d`` was this selector: the rename must not change what it picks. Re-recorded on
 2026-12-18 with the same code (04d090d) on a fresh machine whose packages moved them (the
-synthetic scene's concepts changed; numpy, scipy, scikit-learn, scikit-image and Pillow were
-each ruled out on their own: docs/benchmarks.md, "Same picks on a new machine").
+synthetic scene's concepts changed), and again when the cause was found and removed: numpy's
+SIMD sort orders ties one way with AVX-512 and another with AVX2, and HDBSCAN and
+Felzenszwalb depend on the order of tied edges (conmax3d.determinism; docs/benchmarks.md,
+"Same picks on every machine"). These picks are now the same under both.
 """
 
 from __future__ import annotations
@@ -21,12 +23,12 @@ FAST = {"embedder": "color"}
 
 #: (lever parameters, k) -> picks of the former default on the 12-frame synthetic scene.
 FORMER_PICKS: dict[tuple[tuple[tuple[str, Any], ...], int], list[int]] = {
-    ((), 6): [8, 11, 0, 3, 6, 1],
+    ((), 6): [8, 11, 3, 0, 6, 10],
     ((("dims", 4),), 6): [11, 5, 8, 2, 1, 6],
-    ((("strata", "order"),), 5): [8, 11, 0, 3, 6],
+    ((("strata", "order"),), 5): [8, 11, 3, 0, 6],
     ((("first", "ends"),), 5): [0, 11, 6, 3, 8],
-    ((("sharpness", 0.5),), 5): [8, 11, 3, 6, 1],
-    ((("outliers", "singleton"),), 5): [11, 4, 1, 6, 3],
+    ((("sharpness", 0.5),), 5): [8, 11, 3, 0, 6],
+    ((("outliers", "singleton"),), 5): [11, 3, 6, 1, 4],
 }
 
 
@@ -41,8 +43,8 @@ def test_the_same_picks_and_gains_as_the_former_default(synthetic_scene, tmp_pat
         synthetic_scene, 6, method="conmax3d-concepts", params=FAST, cache_dir=tmp_path
     )
     typed = conmax3d.select(synthetic_scene, 6, method=ConMax3D(**FAST), cache_dir=tmp_path)
-    assert by_name.indices == typed.indices == [8, 11, 0, 3, 6, 1]
-    assert [p.gain for p in by_name.result.picks] == [1208, 600, 455, 337, 287, 177]
+    assert by_name.indices == typed.indices == [8, 11, 3, 0, 6, 10]
+    assert [p.gain for p in by_name.result.picks] == [1208, 612, 492, 371, 296, 188]
     assert by_name.result.method == "conmax3d-concepts"
     assert by_name.result.params == typed.result.params
     # The concept greedy is submodular and budget-free: another k gives a prefix.

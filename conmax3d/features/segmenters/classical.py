@@ -18,6 +18,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from conmax3d.determinism import stable_argsort
 from conmax3d.errors import check_choice, check_float, check_int
 from conmax3d.features.common import check_image, component_params, sort_by_area
 from conmax3d.features.segmenters.base import drop_small_masks, labels_to_masks
@@ -91,18 +92,22 @@ class FelzenszwalbSegmenter:
 
         image = check_image(image)
         small = downscale(image, self.work_side) if self.work_side else image
-        labels = felzenszwalb(
-            small,
-            scale=self.scale,
-            sigma=self.sigma,
-            min_size=self.min_size(*small.shape[:2]),
-            channel_axis=-1,
-        )
+        # skimage sorts the graph's edges, and its regions depend on how tied edges are
+        # ordered (a straight boundary between two flat colours ties along its length).
+        with stable_argsort("skimage.segmentation._felzenszwalb_cy"):
+            labels = felzenszwalb(
+                small,
+                scale=self.scale,
+                sigma=self.sigma,
+                min_size=self.min_size(*small.shape[:2]),
+                channel_axis=-1,
+            )
         return masks_from_labels(upscale_labels(labels, image.shape[:2]))
 
     def params(self) -> dict[str, Any]:
         """Parameters that change the output, with the segmenter's name."""
-        return component_params(self)
+        # Keys the stable edge order, so that masks cached before it are not reused.
+        return {**component_params(self), "ties": "stable"}
 
 
 @SEGMENTERS.register("slic")
