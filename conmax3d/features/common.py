@@ -35,17 +35,13 @@ def component_params(component: Any) -> dict[str, Any]:
     """A dataclass component's parameters: its public fields that change the output.
 
     Fields whose metadata sets ``runtime=True`` (device, batch size) and private fields
-    (cached models) are left out, so the cache key does not depend on where it ran. A field
-    whose metadata sets ``later=True`` (an option added after cache entries were first
-    keyed) is left out while it has its default, so that those entries stay valid.
+    (cached models) are left out, so the cache key does not depend on where it ran.
     """
     out: dict[str, Any] = {"name": component.name}
     for f in dataclasses.fields(component):
         if f.name.startswith("_") or f.metadata.get("runtime", False):
             continue
         value = getattr(component, f.name)
-        if f.metadata.get("later", False) and value == f.default:
-            continue
         out[f.name] = list(value) if isinstance(value, tuple) else value
     return out
 

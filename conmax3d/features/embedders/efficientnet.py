@@ -88,7 +88,10 @@ class EfficientNetEmbedder:
             because it is about 25x faster on a CPU (fern, 618 segments, 1 thread: 2.4 s
             against 60 s, docs/benchmarks.md); which selects better is for the benchmark.
         size: Side of the square segment images in ``crop`` mode (multiple of 32).
-        max_side: In ``pool`` mode, frames with a longer side are downscaled to it first.
+        max_side: In ``pool`` mode, frames with a longer side are downscaled to it first
+            (384: 0.6x the network's cost on a 504-pixel frame, and picks that trained as
+            well as at 504 on the dense scenes: docs/benchmarks.md, "Cheaper per-frame
+            models by default").
         normalization: Input convention: ``"tflite"`` ((x - 127) / 128, the weights'
             training convention) or ``"imagenet"`` (mean/std).
         batch_size: Segment images per forward pass in ``crop`` mode (memory only: 16
@@ -99,7 +102,7 @@ class EfficientNetEmbedder:
 
     mode: str = "pool"
     size: int = 224
-    max_side: int = 1024
+    max_side: int = 384
     normalization: str = "tflite"
     batch_size: int = field(default=16, metadata={"runtime": True})
     device: str = field(default="cpu", metadata={"runtime": True})

@@ -13,7 +13,7 @@ regions), while scaling ``scale`` with the area or its square root did not.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
@@ -65,14 +65,16 @@ class FelzenszwalbSegmenter:
             most similar neighbour (skimage's ``min_size``, made resolution-independent).
         work_side: Segment a copy of the image downscaled to this long side and scale the
             labels back up (nearest), so the masks keep the image's size; 0: the image as
-            it is. The graph's cost grows with the pixels, so 252 for a 504-pixel frame is
-            about 5x cheaper (docs/benchmarks.md, "Segmenting at half size").
+            it is. The graph's cost grows with the pixels: 378 for a 504-pixel frame is
+            about 1.8x cheaper, and its picks trained as well as full size on the dense
+            scenes, while 252 lost 0.37 dB on one (docs/benchmarks.md, "Cheaper per-frame
+            models by default").
     """
 
     scale: float = 300.0
     sigma: float = 0.8
     min_size_frac: float = 0.008
-    work_side: int = field(default=0, metadata={"later": True})
+    work_side: int = 378
 
     name: ClassVar[str] = "felzenszwalb"
 

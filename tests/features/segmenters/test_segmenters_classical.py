@@ -112,7 +112,7 @@ def test_upscale_labels_exact():
 
 
 def test_work_side_segments_a_smaller_copy_into_full_size_masks(llff_frames):
-    full, half = FelzenszwalbSegmenter(), FelzenszwalbSegmenter(work_side=252)
+    full, half = FelzenszwalbSegmenter(work_side=0), FelzenszwalbSegmenter(work_side=252)
     for scene, images in llff_frames.items():
         for img in images:
             a, b = full.segment(img), half.segment(img)
@@ -126,8 +126,9 @@ def test_work_side_segments_a_smaller_copy_into_full_size_masks(llff_frames):
     assert np.array_equal(FelzenszwalbSegmenter(work_side=252).segment(small), full.segment(small))
 
 
-def test_work_side_is_keyed_only_when_set():
-    assert "work_side" not in FelzenszwalbSegmenter().params()
+def test_work_side_is_keyed_and_378_by_default():
+    assert FelzenszwalbSegmenter().params()["work_side"] == 378
+    assert FelzenszwalbSegmenter(work_side=0).params()["work_side"] == 0
     assert FelzenszwalbSegmenter(work_side=252).params()["work_side"] == 252
     from conmax3d.errors import UsageError
 
