@@ -172,10 +172,11 @@ def greedy_cmd() -> list[str]:
 
 
 def calibration_cmd() -> list[str]:
-    """CPU seconds of two fixed workloads: a pure-Python loop and the default segmenter on a
-    fixed 504x378 image. The shared machine's speed changes between sittings (the same
-    commands have run 2-3x slower with the load average near 1), so each table carries
-    these two figures: compare tables through them, not through the wall clocks."""
+    """CPU seconds of two fixed workloads: a pure-Python loop and the Felzenszwalb segmenter
+    at full size (``work_side=0``, the default until 2026-12-18) on a fixed 504x378 image.
+    The shared machine's speed changes between sittings (the same commands have run 2-3x
+    slower with the load average near 1), so each table carries these two figures: compare
+    tables through them, not through the wall clocks."""
     code = (
         "import json, time\n"
         "import numpy as np\n"
@@ -186,7 +187,7 @@ def calibration_cmd() -> list[str]:
         "loop = time.process_time() - t\n"
         "rng = np.random.default_rng(0)\n"
         "img = (rng.random((378, 504, 3)) * 255).astype(np.uint8)\n"
-        "seg = FelzenszwalbSegmenter()\n"
+        "seg = FelzenszwalbSegmenter(work_side=0)\n"
         "seg.segment(img)\n"
         "t = time.process_time()\n"
         "for _ in range(3):\n    seg.segment(img)\n"
