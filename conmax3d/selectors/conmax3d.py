@@ -367,9 +367,6 @@ class ConMax3DPaper(ConMax3D):
     raw vectors, outliers discarded. Kept unchanged so every variant is measured against it.
     """
 
-    # Full-size segments, as when it was first measured (the Felzenszwalb default since
-    # segments at 378 pixels).
-    segmenter_params: dict[str, Any] = field(default_factory=lambda: {"work_side": 0})
     embedder_params: dict[str, Any] = field(default_factory=lambda: {"mode": "crop"})
     reduce: str = "none"
     min_samples: int | None = None

@@ -89,9 +89,9 @@ class EfficientNetEmbedder:
             against 60 s, docs/benchmarks.md); which selects better is for the benchmark.
         size: Side of the square segment images in ``crop`` mode (multiple of 32).
         max_side: In ``pool`` mode, frames with a longer side are downscaled to it first
-            (384: 0.6x the network's cost on a 504-pixel frame, and picks that trained as
-            well as at 504 on the dense scenes: docs/benchmarks.md, "Cheaper per-frame
-            models by default").
+            (384 costs 0.6x on a 504-pixel frame; with segments at 378 its picks trained
+            as well on the dense scenes but lost 0.31 dB on the LLFF horns control:
+            docs/benchmarks.md, "Cheaper per-frame models").
         normalization: Input convention: ``"tflite"`` ((x - 127) / 128, the weights'
             training convention) or ``"imagenet"`` (mean/std).
         batch_size: Segment images per forward pass in ``crop`` mode (memory only: 16
@@ -102,7 +102,7 @@ class EfficientNetEmbedder:
 
     mode: str = "pool"
     size: int = 224
-    max_side: int = 384
+    max_side: int = 1024
     normalization: str = "tflite"
     batch_size: int = field(default=16, metadata={"runtime": True})
     device: str = field(default="cpu", metadata={"runtime": True})

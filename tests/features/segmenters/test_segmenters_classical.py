@@ -126,9 +126,8 @@ def test_work_side_segments_a_smaller_copy_into_full_size_masks(llff_frames):
     assert np.array_equal(FelzenszwalbSegmenter(work_side=252).segment(small), full.segment(small))
 
 
-def test_work_side_is_keyed_and_378_by_default():
-    assert FelzenszwalbSegmenter().params()["work_side"] == 378
-    assert FelzenszwalbSegmenter(work_side=0).params()["work_side"] == 0
+def test_work_side_is_keyed_and_full_size_by_default():
+    assert FelzenszwalbSegmenter().params()["work_side"] == 0
     assert FelzenszwalbSegmenter(work_side=252).params()["work_side"] == 252
     from conmax3d.errors import UsageError
 
