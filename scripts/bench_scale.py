@@ -173,7 +173,7 @@ def greedy_cmd() -> list[str]:
 
 def calibration_cmd() -> list[str]:
     """CPU seconds of two fixed workloads: a pure-Python loop and the Felzenszwalb segmenter
-    at full size (``work_side=0``, the default until 2026-12-18) on a fixed 504x378 image.
+    at full size (``work_side=0``, pinned whatever the default) on a fixed 504x378 image.
     The shared machine's speed changes between sittings (the same commands have run 2-3x
     slower with the load average near 1), so each table carries these two figures: compare
     tables through them, not through the wall clocks."""

@@ -89,8 +89,7 @@ class EfficientNetEmbedder:
             against 60 s, docs/benchmarks.md); which selects better is for the benchmark.
         size: Side of the square segment images in ``crop`` mode (multiple of 32).
         max_side: In ``pool`` mode, frames with a longer side are downscaled to it first
-            (384 costs 0.6x on a 504-pixel frame; with segments at 378 its picks trained
-            as well on the dense scenes but lost 0.31 dB on the LLFF horns control:
+            (384 costs 0.6x on a 504-pixel frame; what it costs in quality:
             docs/benchmarks.md, "Cheaper per-frame models").
         normalization: Input convention: ``"tflite"`` ((x - 127) / 128, the weights'
             training convention) or ``"imagenet"`` (mean/std).

@@ -65,10 +65,9 @@ class FelzenszwalbSegmenter:
             most similar neighbour (skimage's ``min_size``, made resolution-independent).
         work_side: Segment a copy of the image downscaled to this long side and scale the
             labels back up (nearest), so the masks keep the image's size; 0: the image as
-            it is. The graph's cost grows with the pixels: 378 for a 504-pixel frame is
-            about 1.8x cheaper and trained as well as full size on the dense scenes and on
-            the LLFF horns control, with flower not yet measured; 252 lost 0.37 dB on beer
-            (docs/benchmarks.md, "Cheaper per-frame models").
+            it is. The graph's cost grows with the pixels (378 for a 504-pixel frame is
+            about 1.8x cheaper); what it costs in quality: docs/benchmarks.md, "Cheaper
+            per-frame models".
     """
 
     scale: float = 300.0
