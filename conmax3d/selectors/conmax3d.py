@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import MISSING, asdict, dataclass, field, fields
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -109,6 +109,7 @@ class ConMax3D:
     name: str = field(default="conmax3d-concepts", init=False)
 
     def __post_init__(self) -> None:
+        self._drop_foreign_component_defaults()
         check_choice("reduce", self.reduce, REDUCTIONS)
         check_int("dims", self.dims, low=1)
         check_int("bitmap_scale", self.bitmap_scale, low=1)
@@ -124,6 +125,22 @@ class ConMax3D:
         # Fail on an unknown component now, not after minutes of work.
         SEGMENTERS.get(self.segmenter)
         EMBEDDERS.get(self.embedder)
+
+    def _drop_foreign_component_defaults(self) -> None:
+        # A variant's default parameters are meant for its default component: with
+        # `conmax3d-paper --embedder color`, the crop mode would otherwise reach the color
+        # embedder and fail. Parameters the caller gave are kept (and checked by the
+        # component).
+        by_name = {f.name: f for f in fields(self)}
+        for role in ("segmenter", "embedder"):
+            own = by_name[f"{role}_params"]
+            defaults = own.default_factory() if own.default_factory is not MISSING else {}
+            if (
+                defaults
+                and getattr(self, role) != by_name[role].default
+                and getattr(self, f"{role}_params") == defaults
+            ):
+                setattr(self, f"{role}_params", {})
 
     def params(self) -> dict[str, Any]:
         p = asdict(self)

@@ -52,17 +52,18 @@ def _as_set(a: np.ndarray) -> np.ndarray:
 
 def _prepare(
     items: Sequence[np.ndarray], n_elements: int, weights: np.ndarray | None
-) -> tuple[list[np.ndarray], np.ndarray]:
+) -> tuple[list[np.ndarray], np.ndarray | None]:
+    """The items as sorted id arrays, checked, and the weights as float64 (None: unit
+    weights, never materialised: at 5,400 frames that array alone was 143 MB)."""
     arrs = [_as_set(a) for a in items]
     for a in arrs:
         if a.size and (a[0] < 0 or a[-1] >= n_elements):
             raise ValueError(f"element ids must lie in [0, {n_elements})")
     if weights is None:
-        w = np.ones(n_elements, dtype=np.float64)
-    else:
-        w = np.asarray(weights, dtype=np.float64)
-        if w.shape != (n_elements,) or np.any(w < 0):
-            raise ValueError("weights must be a non-negative array of length n_elements")
+        return arrs, None
+    w = np.asarray(weights, dtype=np.float64)
+    if w.shape != (n_elements,) or np.any(w < 0):
+        raise ValueError("weights must be a non-negative array of length n_elements")
     return arrs, w
 
 
@@ -117,7 +118,7 @@ def greedy_naive(
     steps: list[GreedyStep] = []
     total = 0.0
     while remaining and len(steps) < k:
-        gains = [float(w[arrs[i][~covered[arrs[i]]]].sum()) for i in remaining]
+        gains = [_gain(arrs[i], covered, w) for i in remaining]
         best = int(np.argmax(gains))  # first maximum: the lowest index among ties
         if gains[best] <= 0:
             break
@@ -149,7 +150,7 @@ def greedy_lazy(
     g = _groups(len(arrs), groups)
     return _lazy_engine(
         arrs,
-        None if weights is None else w,
+        w,
         k,
         _candidates(len(arrs), candidates),
         g,
@@ -223,8 +224,7 @@ def greedy_after(
         return greedy_lazy(
             items, n_elements, k, weights=weights, candidates=candidates, groups=groups
         )
-    arrs, w_all = _prepare(items, n_elements, weights)
-    w = None if weights is None else w_all
+    arrs, w = _prepare(items, n_elements, weights)
     g = _groups(len(arrs), groups)
     covered = np.zeros(n_elements, dtype=bool)
     steps: list[GreedyStep] = []
@@ -259,7 +259,8 @@ def coverage_total(
     arrs, w = _prepare([items[i] for i in chosen], n_elements, weights)
     if not arrs:
         return 0.0
-    return float(w[np.unique(np.concatenate(arrs))].sum())
+    union = np.unique(np.concatenate(arrs))
+    return float(union.size) if w is None else float(w[union].sum())
 
 
 def farthest_fill(

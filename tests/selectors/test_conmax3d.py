@@ -63,3 +63,22 @@ def test_every_lever_keeps_its_picks(synthetic_scene, tmp_path, levers, k):
         synthetic_scene, k, method="conmax3d-concepts", params=params, cache_dir=tmp_path
     )
     assert sel.indices == FORMER_PICKS[(levers, k)]
+
+
+def test_a_variants_component_defaults_do_not_reach_another_component():
+    # conmax3d-paper's crop mode is for efficientnet; with the color embedder it used to fail
+    # with "unexpected keyword argument 'mode'".
+    paper = SELECTORS.create("conmax3d-paper", embedder="color")
+    assert paper.embedder_params == {}
+    assert SELECTORS.create("conmax3d-paper").embedder_params == {"mode": "crop"}
+    given = SELECTORS.create("conmax3d-paper", embedder="efficientnet", embedder_params={})
+    assert given.embedder_params == {}  # what the caller gives is kept
+    mine = SELECTORS.create("conmax3d-paper", embedder="color", embedder_params={"color_bins": 4})
+    assert mine.embedder_params == {"color_bins": 4}
+
+
+def test_conmax3d_paper_selects_with_the_color_embedder(synthetic_scene, tmp_path):
+    res = conmax3d.select(
+        synthetic_scene, 4, method="conmax3d-paper", params=FAST, cache_dir=tmp_path
+    )
+    assert len(res.indices) == 4
