@@ -33,6 +33,8 @@ log = logging.getLogger(__name__)
 FEATURE_DIM = 1280
 STRIDE = 32  # total downsampling of EfficientNet-Lite's last feature map
 # (mean, std) per convention, for RGB in [0, 255].
+#: Where the network runs: ``auto`` (ONNX Runtime on the CPU when available, else torch).
+RUNTIMES = ("auto", "onnx", "torch")
 NORMALIZATIONS = {
     "tflite": ((127.0, 127.0, 127.0), (128.0, 128.0, 128.0)),
     "imagenet": ((123.675, 116.28, 103.53), (58.395, 57.12, 57.375)),
@@ -97,6 +99,9 @@ class EfficientNetEmbedder:
             needs 409 MiB above the model on a fern frame, 32 needed 561 MiB, for the same
             CPU time and the same embeddings to the bit; 8 costs 30% more CPU).
         device: ``"cpu"``, ``"auto"`` (CUDA when available), ``"cuda"`` or ``"cuda:N"``.
+        runtime: ``"auto"`` (ONNX Runtime when the device is the CPU and onnxruntime is
+            installed, else torch), ``"onnx"`` or ``"torch"``. The same network and
+            weights; the features agree to float rounding, so it is not in the cache key.
     """
 
     mode: str = "pool"
@@ -105,11 +110,13 @@ class EfficientNetEmbedder:
     normalization: str = "tflite"
     batch_size: int = field(default=16, metadata={"runtime": True})
     device: str = field(default="cpu", metadata={"runtime": True})
+    runtime: str = field(default="auto", metadata={"runtime": True})
 
     name: ClassVar[str] = "efficientnet"
     dim: ClassVar[int] = FEATURE_DIM
     _model: Any = field(default=None, init=False, repr=False, compare=False)
     _model_device: str | None = field(default=None, init=False, repr=False, compare=False)
+    _onnx: Any = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         self.mode = check_choice("mode", self.mode, ("crop", "pool"))
@@ -120,6 +127,37 @@ class EfficientNetEmbedder:
         self.normalization = check_choice("normalization", self.normalization, NORMALIZATIONS)
         self.batch_size = check_int("batch_size", self.batch_size, low=1)
         self.device = check_device(self.device)
+        self.runtime = check_choice("runtime", self.runtime, RUNTIMES)
+        if self.runtime == "onnx" and self.device != "cpu":
+            raise UsageError(
+                f"invalid runtime='onnx' with device={self.device!r}: it runs on the CPU"
+            )
+
+    def onnx_net(self) -> Any:
+        """The ONNX Runtime network when this embedder uses it, else None (torch).
+
+        ``auto`` takes it on the CPU when onnxruntime is installed and the model is
+        exported (or can be); otherwise it says why once and uses torch.
+        """
+        if self._onnx is None:
+            from conmax3d.features.embedders import onnx_lite0
+
+            use = self.runtime == "onnx" or (
+                self.runtime == "auto"
+                and self.device == "cpu"
+                and onnx_lite0.onnxruntime_available()
+            )
+            if self.runtime == "onnx" and not onnx_lite0.onnxruntime_available():
+                raise ConMax3DError("runtime='onnx' needs onnxruntime: pip install onnxruntime")
+            self._onnx = False
+            if use:
+                try:
+                    self._onnx = onnx_lite0.OnnxLite0()
+                except ConMax3DError as exc:
+                    if self.runtime == "onnx":
+                        raise
+                    log.warning("%s; running the network on torch instead", exc)
+        return self._onnx or None
 
     def model(self) -> Any:
         """The network, loaded on first use and kept by this instance."""
@@ -149,6 +187,11 @@ class EfficientNetEmbedder:
         image, masks = check_inputs(image, masks)
         if masks.shape[0] == 0:
             return np.zeros((0, FEATURE_DIM), dtype=np.float32)
+        net = self.onnx_net()
+        if net is not None:
+            if self.mode == "crop":
+                return l2_normalize(self._embed_crops_np(net, image, masks))
+            return l2_normalize(self._embed_pooled_np(net, image, masks))
         import torch
 
         model = self.model()
@@ -197,9 +240,7 @@ class EfficientNetEmbedder:
 
         device = self._model_device
         h, w = image.shape[:2]
-        shrink = min(1.0, self.max_side / max(h, w))
-        ih = max(STRIDE, round(h * shrink / STRIDE) * STRIDE)
-        iw = max(STRIDE, round(w * shrink / STRIDE) * STRIDE)
+        ih, iw = self._pooled_size(h, w)
         x = torch.tensor(image).to(device).permute(2, 0, 1)[None].float()
         if (ih, iw) != (h, w):
             x = F.interpolate(
@@ -217,6 +258,50 @@ class EfficientNetEmbedder:
             weights = pool_weights(m, grid)
             out[start : start + m.shape[0]] = (weights @ cells).float().cpu().numpy()
         return out
+
+    def _normalize_np(self, x: np.ndarray) -> np.ndarray:
+        mean, std = NORMALIZATIONS[self.normalization]
+        m = np.asarray(mean, np.float32).reshape(-1, 3, 1, 1)
+        sd = np.asarray(std, np.float32).reshape(-1, 3, 1, 1)
+        return (np.clip(x, 0.0, 255.0) - m) / sd
+
+    def _embed_pooled_np(self, net: Any, image: np.ndarray, masks: np.ndarray) -> np.ndarray:
+        from conmax3d.features.embedders.onnx_lite0 import pool_weights_np, resize_chw
+
+        h, w = image.shape[:2]
+        ih, iw = self._pooled_size(h, w)
+        x = resize_chw(image.transpose(2, 0, 1).astype(np.float32), (ih, iw))
+        fmap = net.features(self._normalize_np(x[None]))[0]  # (C, gh, gw)
+        cells = fmap.reshape(fmap.shape[0], -1).T
+        return pool_weights_np(masks, (fmap.shape[1], fmap.shape[2])) @ cells
+
+    def _embed_crops_np(self, net: Any, image: np.ndarray, masks: np.ndarray) -> np.ndarray:
+        from conmax3d.features.embedders.onnx_lite0 import resize_chw
+
+        img = image.transpose(2, 0, 1).astype(np.float32)
+        boxes = mask_boxes(masks)
+        out = np.empty((masks.shape[0], FEATURE_DIM), dtype=np.float32)
+        for start in range(0, masks.shape[0], self.batch_size):
+            crops = []
+            for j in range(start, min(start + self.batch_size, masks.shape[0])):
+                x0, y0, x1, y1 = (int(v) for v in boxes[j])
+                crop = img[:, y0:y1, x0:x1] * masks[j, y0:y1, x0:x1]
+                h, w = crop.shape[1:]
+                side = max(h, w)
+                top, left = (side - h) // 2, (side - w) // 2
+                square = np.zeros((3, side, side), np.float32)
+                square[:, top : top + h, left : left + w] = crop
+                crops.append(resize_chw(square, (self.size, self.size)))
+            fmap = net.features(self._normalize_np(np.stack(crops)))
+            out[start : start + len(crops)] = fmap.mean(axis=(2, 3))
+        return out
+
+    def _pooled_size(self, h: int, w: int) -> tuple[int, int]:
+        """The network's input size in pool mode: within ``max_side``, multiples of 32."""
+        shrink = min(1.0, self.max_side / max(h, w))
+        ih = max(STRIDE, round(h * shrink / STRIDE) * STRIDE)
+        iw = max(STRIDE, round(w * shrink / STRIDE) * STRIDE)
+        return ih, iw
 
     def params(self) -> dict[str, Any]:
         """Parameters that change the output, with the embedder's name."""
