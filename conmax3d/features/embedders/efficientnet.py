@@ -17,6 +17,7 @@ its file, so nothing is downloaded. A segment's vector is the 1280-d penultimate
 from __future__ import annotations
 
 import logging
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -209,17 +210,13 @@ class EfficientNetEmbedder:
         device = self._model_device
         img = torch.tensor(image).to(device).permute(2, 0, 1).float()
         m_all = torch.tensor(masks)
-        boxes = mask_boxes(masks)
         out = np.empty((masks.shape[0], FEATURE_DIM), dtype=np.float32)
-        for start in range(0, masks.shape[0], self.batch_size):
+        for start, batch in self._crop_batches(masks):
             crops = []
-            for j in range(start, min(start + self.batch_size, masks.shape[0])):
-                x0, y0, x1, y1 = (int(v) for v in boxes[j])
+            for j, (x0, y0, x1, y1), (side, top, left) in batch:
                 m = m_all[j, y0:y1, x0:x1].to(device)
                 crop = img[:, y0:y1, x0:x1] * m
                 h, w = crop.shape[1:]
-                side = max(h, w)
-                top, left = (side - h) // 2, (side - w) // 2
                 crop = F.pad(crop, (left, side - w - left, top, side - h - top))
                 crop = F.interpolate(
                     crop[None],
@@ -279,22 +276,33 @@ class EfficientNetEmbedder:
         from conmax3d.features.embedders.onnx_lite0 import resize_chw
 
         img = image.transpose(2, 0, 1).astype(np.float32)
-        boxes = mask_boxes(masks)
         out = np.empty((masks.shape[0], FEATURE_DIM), dtype=np.float32)
-        for start in range(0, masks.shape[0], self.batch_size):
+        for start, batch in self._crop_batches(masks):
             crops = []
-            for j in range(start, min(start + self.batch_size, masks.shape[0])):
-                x0, y0, x1, y1 = (int(v) for v in boxes[j])
+            for j, (x0, y0, x1, y1), (side, top, left) in batch:
                 crop = img[:, y0:y1, x0:x1] * masks[j, y0:y1, x0:x1]
                 h, w = crop.shape[1:]
-                side = max(h, w)
-                top, left = (side - h) // 2, (side - w) // 2
                 square = np.zeros((3, side, side), np.float32)
                 square[:, top : top + h, left : left + w] = crop
                 crops.append(resize_chw(square, (self.size, self.size)))
             fmap = net.features(self._normalize_np(np.stack(crops)))
             out[start : start + len(crops)] = fmap.mean(axis=(2, 3))
         return out
+
+    def _crop_batches(
+        self, masks: np.ndarray
+    ) -> Iterator[tuple[int, list[tuple[int, tuple[int, int, int, int], tuple[int, int, int]]]]]:
+        """Crop mode's batches: ``(start, [(segment, box, (side, top, left)), ...])``, each
+        segment's bounding box and where it sits, centred, in its black square."""
+        boxes = [tuple(int(v) for v in b) for b in mask_boxes(masks)]
+        for start in range(0, masks.shape[0], self.batch_size):
+            batch = []
+            for j in range(start, min(start + self.batch_size, masks.shape[0])):
+                x0, y0, x1, y1 = boxes[j]
+                h, w = y1 - y0, x1 - x0
+                side = max(h, w)
+                batch.append((j, (x0, y0, x1, y1), (side, (side - h) // 2, (side - w) // 2)))
+            yield start, batch
 
     def _pooled_size(self, h: int, w: int) -> tuple[int, int]:
         """The network's input size in pool mode: within ``max_side``, multiples of 32."""
