@@ -93,8 +93,17 @@ def downsample_masks(masks: np.ndarray, hw: tuple[int, int]) -> np.ndarray:
     n, big_h, big_w = masks.shape
     h, w = hw
     sy, sx = big_h // h, big_w // w
-    cropped = masks[:, : h * sy, : w * sx].reshape(n, h, sy, w, sx)
-    return cropped.mean(axis=(2, 4)) >= 0.5
+    cropped = masks[:, : h * sy, : w * sx].reshape(n * h, sy, w * sx)
+    # Element-wise sums over a cell's rows, then its columns: a reduction over the inner
+    # axes of the 5-d view costs ten times more per frame.
+    rows = cropped[:, 0].astype(np.uint8 if sy < 256 else np.int32)
+    for r in range(1, sy):
+        rows += cropped[:, r]
+    cells = rows.reshape(n * h, w, sx)
+    count = cells[:, :, 0].astype(np.int64)
+    for c in range(1, sx):
+        count += cells[:, :, c]
+    return (2 * count >= sy * sx).reshape(n, h, w)
 
 
 def downsample_image(image: np.ndarray, hw: tuple[int, int]) -> np.ndarray:

@@ -50,3 +50,17 @@ def test_builder_without_segments_and_with_a_missing_frame():
 
 def test_pack_no_mask():
     assert pack_bitmaps(np.zeros((0, 3, 5), bool)).shape == (0, 2)
+
+
+@pytest.mark.parametrize(
+    ("shape", "hw"), [((5, 378, 504), (94, 126)), ((3, 37, 50), (9, 5)), ((2, 600, 20), (2, 1))]
+)
+def test_downsample_masks_matches_the_cell_mean(shape, hw):
+    from conmax3d.features.segments import downsample_masks
+
+    rng = np.random.default_rng(shape[1])
+    masks = rng.random(shape) < rng.random((shape[0], 1, 1))
+    n, big_h, big_w = shape
+    sy, sx = big_h // hw[0], big_w // hw[1]  # sy = 300 > 255: the wide accumulator
+    ref = masks[:, : hw[0] * sy, : hw[1] * sx].reshape(n, hw[0], sy, hw[1], sx).mean(axis=(2, 4))
+    np.testing.assert_array_equal(downsample_masks(masks, hw), ref >= 0.5)
