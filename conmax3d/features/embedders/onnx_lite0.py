@@ -226,6 +226,9 @@ class OnnxLite0:
                 opts.intra_op_num_threads = int(threads)
                 opts.inter_op_num_threads = 1
             opts.log_severity_level = 3
+            # Idle pool threads would otherwise spin after each frame, taking CPU from the
+            # segmenter in the same process.
+            opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
             self._session = ort.InferenceSession(
                 str(self.path), opts, providers=["CPUExecutionProvider"]
             )
