@@ -96,13 +96,13 @@ def downsample_masks(masks: np.ndarray, hw: tuple[int, int]) -> np.ndarray:
     cropped = masks[:, : h * sy, : w * sx].reshape(n * h, sy, w * sx)
     # Element-wise sums over a cell's rows, then its columns: a reduction over the inner
     # axes of the 5-d view costs ten times more per frame.
-    rows = cropped[:, 0].astype(np.uint8 if sy < 256 else np.int32)
+    rows: np.ndarray = cropped[:, 0].astype(np.uint8 if sy < 256 else np.int32)
     for r in range(1, sy):
-        rows += cropped[:, r]
+        np.add(rows, cropped[:, r], out=rows)
     cells = rows.reshape(n * h, w, sx)
-    count = cells[:, :, 0].astype(np.int64)
+    count: np.ndarray = cells[:, :, 0].astype(np.int64)
     for c in range(1, sx):
-        count += cells[:, :, c]
+        np.add(count, cells[:, :, c], out=count)
     return (2 * count >= sy * sx).reshape(n, h, w)
 
 

@@ -120,14 +120,26 @@ _SHARED: Any = None
 _START_METHOD = "fork" if sys.platform.startswith("linux") else "spawn"
 
 
-def _init_worker(shared: Any) -> None:
-    global _SHARED
-    # One process per core already uses every core: torch's own threads would only fight
-    # over them (and OpenMP reads this variable when torch first loads, after this).
+def one_thread_per_worker() -> None:
+    """Limit this worker process's native thread pools to one thread each.
+
+    One process per core already uses every core: torch's threads, and the BLAS threads
+    numpy loaded in the parent before the fork (a matrix product per frame), would only
+    fight over them, and idle BLAS threads spin. OpenMP reads ``OMP_NUM_THREADS`` when a
+    library first loads it, after this; ONNX Runtime reads it for its session.
+    """
     os.environ["OMP_NUM_THREADS"] = "1"
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     if "torch" in sys.modules:
         sys.modules["torch"].set_num_threads(1)
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(1)
+
+
+def _init_worker(shared: Any) -> None:
+    global _SHARED
+    one_thread_per_worker()
     _SHARED = shared
 
 

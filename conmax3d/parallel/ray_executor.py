@@ -21,7 +21,13 @@ from dataclasses import dataclass
 from typing import Any
 
 from conmax3d.errors import ConMax3DError, UsageError, check_int
-from conmax3d.parallel.executors import Resources, ResultFn, TaskFn, WorkerError
+from conmax3d.parallel.executors import (
+    Resources,
+    ResultFn,
+    TaskFn,
+    WorkerError,
+    one_thread_per_worker,
+)
 from conmax3d.registry import EXECUTORS
 
 log = logging.getLogger(__name__)
@@ -32,14 +38,9 @@ _MEMO: dict[str, Any] = {}
 def _run_in_worker(fn: TaskFn, token: str, boxed: list[Any], item: Any) -> Any:
     # The ObjectRef travels inside a list so that Ray does not resolve it for every task.
     if token not in _MEMO:
-        import os
-        import sys
-
         import ray
 
-        os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-        if "torch" in sys.modules:
-            sys.modules["torch"].set_num_threads(1)
+        one_thread_per_worker()  # Ray gives each task one CPU by default
         _MEMO.clear()  # one stage's state at a time per worker
         _MEMO[token] = ray.get(boxed[0])
     return fn(_MEMO[token], item)

@@ -126,3 +126,20 @@ def test_cache_entries_are_zip_files_written_whole(frames, tmp_path):
     _tables(frames, FelzenszwalbSegmenter(), Cache(tmp_path / "c"), 2)
     for p in (tmp_path / "c").rglob("*.npz"):
         assert zipfile.is_zipfile(p)
+
+
+def _blas_threads(shared: int, item: int) -> int:
+    from threadpoolctl import threadpool_info
+
+    np.ones((64, 64)) @ np.ones((64, 64))  # BLAS loaded in the parent before the fork
+    return max(p["num_threads"] for p in threadpool_info())
+
+
+def test_each_worker_runs_its_native_pools_on_one_thread():
+    # numpy's BLAS, loaded with a thread per core in the parent, would run two threads in
+    # each worker (and spin when idle): 35 against 28 CPU s on 120 Beer frames.
+    out: dict[int, int] = {}
+    LocalExecutor(workers=2).map(
+        _blas_threads, 0, [0, 1, 2, 3], on_result=lambda pos, r: out.__setitem__(pos, r)
+    )
+    assert out == {0: 1, 1: 1, 2: 1, 3: 1}
