@@ -7,7 +7,7 @@ they are exported once with torch's ONNX exporter into the user cache
 then on a CPU run imports neither torch nor the exporter. The resize (bilinear, with
 antialiasing when shrinking) and the mask pooling (adaptive average pooling) are the
 torch path's, written in numpy; the features agree with torch's to float rounding
-(tests/features/test_onnx_lite0.py). Why this path exists, and what it measured:
+(tests/features/embedders/test_onnx_lite0.py). Why this path exists, and what it measured:
 docs/benchmarks.md, "The network on ONNX Runtime".
 """
 
@@ -204,9 +204,21 @@ class OnnxLite0:
     """
 
     def __init__(self) -> None:
+        """Find (or export) the model and load it once, so that a damaged file fails here.
+
+        Raises:
+            ConMax3DError: The model cannot be exported or loaded.
+        """
         self.path = onnx_model_path()
         self._session: Any = None
         self._pid = -1
+        try:
+            self.session()
+        except Exception as exc:
+            raise ConMax3DError(
+                f"cannot load {self.path} ({str(exc).splitlines()[0][:200]}); "
+                "delete it to export it again"
+            ) from exc
 
     def __getstate__(self) -> dict[str, Any]:
         # Sent to a spawned or Ray worker: the path travels, the session is made there.

@@ -132,3 +132,16 @@ def test_the_embedder_pickles_without_its_session(fern_pairs):
     before = emb.embed(image, masks)
     copy = pickle.loads(pickle.dumps(emb))  # as a spawned or Ray worker receives it
     np.testing.assert_array_equal(copy.embed(image, masks), before)
+
+
+def test_a_damaged_model_file_is_named_and_torch_takes_over(tmp_path, monkeypatch, caplog):
+    monkeypatch.setenv("CONMAX3D_CACHE", str(tmp_path))
+    path = onnx_lite0.onnx_model_path()
+    path.write_bytes(path.read_bytes()[:1000])  # a truncated copy, as after a full disk
+    with caplog.at_level("WARNING"):
+        assert EfficientNetEmbedder().onnx_net() is None
+    assert f"cannot load {path}" in caplog.text and "delete it" in caplog.text
+    with pytest.raises(ConMax3DError, match="delete it to export it again"):
+        EfficientNetEmbedder(runtime="onnx").onnx_net()
+    path.unlink()
+    assert EfficientNetEmbedder(runtime="onnx").onnx_net() is not None  # exported again
