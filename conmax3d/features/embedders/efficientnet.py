@@ -143,15 +143,13 @@ class EfficientNetEmbedder:
         if self._onnx is None:
             from conmax3d.features.embedders import onnx_lite0
 
-            use = self.runtime == "onnx" or (
-                self.runtime == "auto"
-                and self.device == "cpu"
-                and onnx_lite0.onnxruntime_available()
-            )
-            if self.runtime == "onnx" and not onnx_lite0.onnxruntime_available():
+            available = onnx_lite0.onnxruntime_available()
+            if self.runtime == "onnx" and not available:
                 raise ConMax3DError("runtime='onnx' needs onnxruntime: pip install onnxruntime")
             self._onnx = False
-            if use:
+            if self.runtime == "onnx" or (
+                self.runtime == "auto" and self.device == "cpu" and available
+            ):
                 try:
                     self._onnx = onnx_lite0.OnnxLite0()
                 except ConMax3DError as exc:
