@@ -120,26 +120,26 @@ _SHARED: Any = None
 _START_METHOD = "fork" if sys.platform.startswith("linux") else "spawn"
 
 
-def one_thread_per_worker() -> None:
-    """Limit this worker process's native thread pools to one thread each.
+def limit_worker_threads(threads: int = 1) -> None:
+    """Limit this worker process's native thread pools to ``threads`` each (its cores).
 
     One process per core already uses every core: torch's threads, and the BLAS threads
     numpy loaded in the parent before the fork (a matrix product per frame), would only
     fight over them, and idle BLAS threads spin. OpenMP reads ``OMP_NUM_THREADS`` when a
     library first loads it, after this; ONNX Runtime reads it for its session.
     """
-    os.environ["OMP_NUM_THREADS"] = "1"
+    os.environ["OMP_NUM_THREADS"] = str(threads)
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     if "torch" in sys.modules:
-        sys.modules["torch"].set_num_threads(1)
+        sys.modules["torch"].set_num_threads(threads)
     from threadpoolctl import threadpool_limits
 
-    threadpool_limits(1)
+    threadpool_limits(threads)
 
 
 def _init_worker(shared: Any) -> None:
     global _SHARED
-    one_thread_per_worker()
+    limit_worker_threads(1)
     _SHARED = shared
 
 

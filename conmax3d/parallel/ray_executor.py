@@ -15,6 +15,7 @@ Ray is imported only when this executor runs (``pip install conmax3d[ray]``).
 from __future__ import annotations
 
 import logging
+import math
 import uuid
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -26,7 +27,7 @@ from conmax3d.parallel.executors import (
     ResultFn,
     TaskFn,
     WorkerError,
-    one_thread_per_worker,
+    limit_worker_threads,
 )
 from conmax3d.registry import EXECUTORS
 
@@ -35,12 +36,12 @@ log = logging.getLogger(__name__)
 _MEMO: dict[str, Any] = {}
 
 
-def _run_in_worker(fn: TaskFn, token: str, boxed: list[Any], item: Any) -> Any:
+def _run_in_worker(fn: TaskFn, token: str, boxed: list[Any], item: Any, threads: int) -> Any:
     # The ObjectRef travels inside a list so that Ray does not resolve it for every task.
     if token not in _MEMO:
         import ray
 
-        one_thread_per_worker()  # Ray gives each task one CPU by default
+        limit_worker_threads(threads)  # the CPUs the task reserved
         _MEMO.clear()  # one stage's state at a time per worker
         _MEMO[token] = ray.get(boxed[0])
     return fn(_MEMO[token], item)
@@ -125,6 +126,7 @@ class RayExecutor:
             max_retries=self.retries,
             retry_exceptions=False,
         )
+        threads = max(1, math.ceil(res.cpus))
         token = uuid.uuid4().hex
         boxed = [ray.put(shared)]
         cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
@@ -134,7 +136,7 @@ class RayExecutor:
         while todo or refs:
             while todo and len(refs) < limit:
                 pos = todo.pop(0)
-                refs[task.remote(fn, token, boxed, items[pos])] = pos
+                refs[task.remote(fn, token, boxed, items[pos], threads)] = pos
             ready, _ = ray.wait(list(refs), num_returns=1)
             for ref in ready:
                 pos = refs.pop(ref)
