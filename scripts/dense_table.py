@@ -91,15 +91,8 @@ def table(cells: dict[tuple[str, int, str], list[dict]], rename: dict[str, str])
         base = cells.get((scene, k, "uniform"), [])
         diff = "–"
         if base and method != "uniform":
-            models = {r["model"] for r in runs}
-            seeds = {r["trainer_seed"] for r in runs}
-            built = [r for r in base if r["model"] in models]
-            same = [r["psnr"] for r in built if r["trainer_seed"] in seeds] or [
-                r["psnr"] for r in built
-            ]
-            mark = "" if same else "*"
-            same = same or [r["psnr"] for r in base]
-            diff = f"{np.mean([r['psnr'] for r in runs]) - np.mean(same):+.2f}{mark}"
+            value, mark = delta(runs, base)
+            diff = f"{value:+.2f}{mark}"
         lines.append(
             f"| {_label(scene, rename)} | {k} | {method} | {len(runs)} "
             f"| {fmt([r['psnr'] for r in runs], 2)} "
@@ -108,6 +101,69 @@ def table(cells: dict[tuple[str, int, str], list[dict]], rename: dict[str, str])
             f"| {np.mean([r['train_s'] for r in runs]):.0f} |"
         )
     return "\n".join(lines)
+
+
+def delta(runs: list[dict], base: list[dict]) -> tuple[float, str]:
+    """Mean PSNR of ``runs`` minus that of ``base`` on the same SfM build and, where
+    ``base`` has them, the same trainer seeds; ``"*"`` when no ``base`` run shares a build
+    (then every ``base`` run counts)."""
+    models = {r["model"] for r in runs}
+    seeds = {r["trainer_seed"] for r in runs}
+    built = [r for r in base if r["model"] in models]
+    same = [r["psnr"] for r in built if r["trainer_seed"] in seeds] or [r["psnr"] for r in built]
+    mark = "" if same else "*"
+    same = same or [r["psnr"] for r in base]
+    return float(np.mean([r["psnr"] for r in runs]) - np.mean(same)), mark
+
+
+#: The practice baselines of issue 12's target (the best of them per cell counts).
+PRACTICE = ("motion", "sharpness")
+
+
+def targets(cells: dict[tuple[str, int, str], list[dict]], rename: dict[str, str]) -> str:
+    """Issue 12's target figures per method: the mean over cells (scene, variant, k) of its
+    PSNR difference to uniform, to the best practice baseline of the cell and to ``fvs``,
+    each over the cells that have both (their count in brackets), and the lowest clean cell
+    against uniform. Differences are taken as in the table (:func:`delta`)."""
+    lines = [
+        "| method | Δ uniform, mean (cells) | range | Δ best practice (cells) "
+        "| Δ fvs (cells) | lowest clean cell vs uniform |",
+        "|---|---:|---:|---:|---:|---|",
+    ]
+    methods = sorted({m for _, _, m in cells} - {"uniform"})
+    for method in methods:
+        vs_u, vs_p, vs_f, clean = [], [], [], []
+        for scene, k, m in sorted(cells):
+            if m != method:
+                continue
+            runs = cells[(scene, k, m)]
+            if (scene, k, "uniform") in cells:
+                d = delta(runs, cells[(scene, k, "uniform")])[0]
+                vs_u.append(d)
+                if "@" not in scene:
+                    clean.append((d, f"{_label(scene, rename)} k={k}"))
+            practice = [
+                delta(runs, cells[(scene, k, b)])[0]
+                for b in PRACTICE
+                if (scene, k, b) in cells and b != method
+            ]
+            if practice:
+                vs_p.append(min(practice))
+            if (scene, k, "fvs") in cells and method != "fvs":
+                vs_f.append(delta(runs, cells[(scene, k, "fvs")])[0])
+        low = min(clean) if clean else None
+        lines.append(
+            f"| {method} | {_mean(vs_u)} | "
+            + (f"{min(vs_u):+.2f} to {max(vs_u):+.2f}" if vs_u else "–")
+            + f" | {_mean(vs_p)} | {_mean(vs_f)} | "
+            + (f"{low[0]:+.2f} ({low[1]})" if low else "–")
+            + " |"
+        )
+    return "\n".join(lines)
+
+
+def _mean(values: list[float]) -> str:
+    return f"{np.mean(values):+.2f} ({len(values)})" if values else "–"
 
 
 def _label(scene: str, rename: dict[str, str]) -> str:
@@ -119,9 +175,14 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("folders", nargs="+", type=Path)
     ap.add_argument("--rename", nargs="*", default=[], help="OLD=NEW scene labels")
+    ap.add_argument("--targets", action="store_true", help="also print issue 12's target figures")
     args = ap.parse_args()
     rename = dict(r.split("=", 1) for r in args.rename)
-    print(table(load(args.folders), rename))
+    cells = load(args.folders)
+    print(table(cells, rename))
+    if args.targets:
+        print()
+        print(targets(cells, rename))
 
 
 if __name__ == "__main__":

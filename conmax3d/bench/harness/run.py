@@ -223,7 +223,9 @@ def run_bench(
             from the registry (its ``name`` must equal ``config.backend``).
         executor: Where the trainings run (:mod:`conmax3d.parallel`; default ``local``
             with one worker: one training after another, each using every core). With
-            ``ray`` each training is a Ray task; the records are the same.
+            several workers (or ``ray``, where each training is a Ray task) a scene's
+            selections are made first, in this process, and then all its trainings share
+            the workers; the records are the same.
         resources: What one training reserves on the executor (default: ``threads``
             CPUs, or 1, and no GPU).
 
@@ -261,6 +263,29 @@ def run_bench(
 
     ex = make_executor(executor, **({} if executor else {"workers": 1}))
     res = resources or Resources(cpus=float(config.threads or 1))
+    # Parallel workers train every selection of a scene together: the selections of one
+    # scene run first (in this process), so that one trainer seed per cell still keeps
+    # every worker busy.
+    trainings: list[tuple[_TrainShared, RunSpec]] = []
+
+    def finished(_pos: int, _value: Any) -> None:
+        nonlocal done
+        done += 1
+        cb("bench", done, len(todo))
+
+    def train(items: list[tuple[_TrainShared, RunSpec]]) -> None:
+        if not items:
+            return
+        ex.map(
+            _train_task,
+            None,
+            list(items),
+            on_result=finished,
+            label=lambda item: f"run {item[1].folder(root)}",
+            resources=res,
+        )
+        items.clear()
+
     for scene in config.scenes:
         base = scene_name(scene)
         pending = [r for r in todo if r.scene.split("@", 1)[0] == base]
@@ -335,20 +360,10 @@ def run_bench(
                 # A callback cannot reach this process from another one.
                 progress=no_progress if ex.remote else cb,
             )
-
-            def finished(_pos: int, _value: Any) -> None:
-                nonlocal done
-                done += 1
-                cb("bench", done, len(todo))
-
-            ex.map(
-                _train_task,
-                shared,
-                group,
-                on_result=finished,
-                label=lambda r: f"run {r.folder(root)}",
-                resources=res,
-            )
+            trainings.extend((shared, r) for r in group)
+            if not ex.remote:  # one process: train each selection before the next one
+                train(trainings)
+        train(trainings)
     return [r.folder(root) for r in runs]
 
 
@@ -426,8 +441,9 @@ class _TrainShared:
     progress: ProgressCallback = no_progress
 
 
-def _train_task(s: _TrainShared, r: RunSpec) -> None:
+def _train_task(_shared: None, item: tuple[_TrainShared, RunSpec]) -> None:
     """One training and its records; a ConMax3DError becomes the run's error.json."""
+    s, r = item
     ctx = TrainContext(seed=r.trainer_seed, progress=s.progress, threads=s.config.threads)
     try:
         _run_one(

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib.util
+import itertools
 import json
 import os
 from dataclasses import dataclass, field
@@ -360,3 +361,44 @@ def test_a_selector_under_a_reused_name_is_not_resumed() -> None:
     assert selector_identity("conmax3d-view", {"view": 2.0}) != selector_identity(
         "conmax3d-view", None
     )
+
+
+@dataclass
+class SlowMeanBackend(MeanImageBackend):
+    """The mean-image backend that holds each training for a moment and notes when it ran
+    (one file per training in ``log_dir``), so that a test can see trainings overlap."""
+
+    name: str = "mean-image"
+    log_dir: str = ""
+
+    def fit_render(self, scene: ReconScene, ctx: TrainContext) -> Reconstruction:
+        import time
+
+        t0 = time.time()
+        time.sleep(0.5)
+        out = super().fit_render(scene, ctx)
+        stamp = Path(self.log_dir) / f"{os.getpid()}_{t0:.6f}.json"
+        stamp.write_text(json.dumps([t0, time.time(), len(scene.train_images)]))
+        return out
+
+
+def test_two_workers_train_different_selections_together(tmp_path: Path) -> None:
+    from conmax3d.parallel import LocalExecutor
+
+    # One trainer seed per cell: before, workers only shared the seeds of one selection.
+    cfg = toy_config(tmp_path, ks=[3, 4, 5])
+    spans = []
+    for name, ex in (("one", None), ("two", LocalExecutor(workers=2))):
+        logs = tmp_path / f"log_{name}"
+        logs.mkdir()
+        backend = SlowMeanBackend(log_dir=str(logs))
+        run_bench(cfg, tmp_path / name, backend=backend, executor=ex)
+        spans.append(sorted(json.loads(p.read_text()) for p in logs.glob("*.json")))
+    one, two = spans
+    assert [s[2] for s in one] == [3, 4, 5] and sorted(s[2] for s in two) == [3, 4, 5]
+    assert not any(a[1] > b[0] for a, b in itertools.pairwise(one))  # one process: in turn
+    assert any(a[1] > b[0] for a, b in itertools.pairwise(two))  # two workers: overlapping
+    for folder in (tmp_path / "one").glob("toy/uniform/k*/*"):
+        same = tmp_path / "two" / folder.relative_to(tmp_path / "one")
+        metrics = [json.loads((f / "metrics.json").read_text()) for f in (folder, same)]
+        assert metrics[0]["mean"] == metrics[1]["mean"]
