@@ -223,9 +223,10 @@ def run_bench(
             from the registry (its ``name`` must equal ``config.backend``).
         executor: Where the trainings run (:mod:`conmax3d.parallel`; default ``local``
             with one worker: one training after another, each using every core). With
-            several workers (or ``ray``, where each training is a Ray task) a scene's
-            selections are made first, in this process, and then all its trainings share
-            the workers; the records are the same.
+            several workers (or ``ray``, where each training is a Ray task) the
+            selections of a batch of runs (:data:`TRAIN_BATCH`, within one scene) are
+            made first, in this process, and then their trainings share the workers; the
+            records are the same.
         resources: What one training reserves on the executor (default: ``threads``
             CPUs, or 1, and no GPU).
 
@@ -263,9 +264,8 @@ def run_bench(
 
     ex = make_executor(executor, **({} if executor else {"workers": 1}))
     res = resources or Resources(cpus=float(config.threads or 1))
-    # Parallel workers train every selection of a scene together: the selections of one
-    # scene run first (in this process), so that one trainer seed per cell still keeps
-    # every worker busy.
+    # Parallel workers train several selections together: the selections run first (in
+    # this process), so that one trainer seed per cell still keeps every worker busy.
     trainings: list[tuple[_TrainShared, RunSpec]] = []
 
     def finished(_pos: int, _value: Any) -> None:
@@ -361,7 +361,9 @@ def run_bench(
                 progress=no_progress if ex.remote else cb,
             )
             trainings.extend((shared, r) for r in group)
-            if not ex.remote:  # one process: train each selection before the next one
+            # One process: train each selection before the next one. Workers: a batch at
+            # a time, so that memory holds a few scenes' images, not every selection's.
+            if not ex.remote or len(trainings) >= TRAIN_BATCH:
                 train(trainings)
         train(trainings)
     return [r.folder(root) for r in runs]
@@ -424,6 +426,11 @@ def _split(
         frames, pool, test, variant, config.variant_seed, folder
     )
     return vframes, vpool, vtest, {**info, **vinfo}
+
+
+#: With parallel workers, trainings are started in batches of at least this many runs
+#: (each holds its training and test images until it is trained).
+TRAIN_BATCH = 8
 
 
 @dataclasses.dataclass

@@ -382,9 +382,14 @@ class SlowMeanBackend(MeanImageBackend):
         return out
 
 
-def test_two_workers_train_different_selections_together(tmp_path: Path) -> None:
+@pytest.mark.parametrize("batch", [8, 2])
+def test_two_workers_train_different_selections_together(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, batch: int
+) -> None:
+    from conmax3d.bench.harness import run as harness_run
     from conmax3d.parallel import LocalExecutor
 
+    monkeypatch.setattr(harness_run, "TRAIN_BATCH", batch)  # 2: batches of 2 runs and 1
     # One trainer seed per cell: before, workers only shared the seeds of one selection.
     cfg = toy_config(tmp_path, ks=[3, 4, 5])
     spans = []
