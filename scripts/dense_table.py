@@ -176,9 +176,12 @@ def main() -> None:
     ap.add_argument("folders", nargs="+", type=Path)
     ap.add_argument("--rename", nargs="*", default=[], help="OLD=NEW scene labels")
     ap.add_argument("--targets", action="store_true", help="also print issue 12's target figures")
+    ap.add_argument("--methods", nargs="*", help="only these rows (default: every method)")
     args = ap.parse_args()
     rename = dict(r.split("=", 1) for r in args.rename)
     cells = load(args.folders)
+    if args.methods:
+        cells = {c: runs for c, runs in cells.items() if c[2] in args.methods}
     print(table(cells, rename))
     if args.targets:
         print()
