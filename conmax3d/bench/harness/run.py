@@ -266,25 +266,29 @@ def run_bench(
     res = resources or Resources(cpus=float(config.threads or 1))
     # Parallel workers train several selections together: the selections run first (in
     # this process), so that one trainer seed per cell still keeps every worker busy.
-    trainings: list[tuple[_TrainShared, RunSpec]] = []
+    # One batch: its selections (sent to each worker once) and its runs, each naming the
+    # position of its selection.
+    selections: list[_TrainShared] = []
+    trainings: list[tuple[int, RunSpec]] = []
 
     def finished(_pos: int, _value: Any) -> None:
         nonlocal done
         done += 1
         cb("bench", done, len(todo))
 
-    def train(items: list[tuple[_TrainShared, RunSpec]]) -> None:
-        if not items:
+    def train() -> None:
+        if not trainings:
             return
         ex.map(
             _train_task,
-            None,
-            list(items),
+            list(selections),
+            list(trainings),
             on_result=finished,
             label=lambda item: f"run {item[1].folder(root)}",
             resources=res,
         )
-        items.clear()
+        selections.clear()
+        trainings.clear()
 
     for scene in config.scenes:
         base = scene_name(scene)
@@ -348,24 +352,26 @@ def run_bench(
             sel_doc = selection_document(sel)
             sel_doc["test_indices"] = list(test_idx)
             sel_doc["test_names"] = bscene.test_names
-            shared = _TrainShared(
-                root,
-                config,
-                backend,
-                bscene,
-                sel_doc,
-                sel.timings,
-                t_scene,
-                settings[method],
-                # A callback cannot reach this process from another one.
-                progress=no_progress if ex.remote else cb,
+            selections.append(
+                _TrainShared(
+                    root,
+                    config,
+                    backend,
+                    bscene,
+                    sel_doc,
+                    sel.timings,
+                    t_scene,
+                    settings[method],
+                    # A callback cannot reach this process from another one.
+                    progress=no_progress if ex.remote else cb,
+                )
             )
-            trainings.extend((shared, r) for r in group)
+            trainings.extend((len(selections) - 1, r) for r in group)
             # One process: train each selection before the next one. Workers: a batch at
-            # a time, so that memory holds a few scenes' images, not every selection's.
+            # a time, so that memory holds a few selections' images, not every one's.
             if not ex.remote or len(trainings) >= TRAIN_BATCH:
-                train(trainings)
-        train(trainings)
+                train()
+        train()
     return [r.folder(root) for r in runs]
 
 
@@ -448,9 +454,9 @@ class _TrainShared:
     progress: ProgressCallback = no_progress
 
 
-def _train_task(_shared: None, item: tuple[_TrainShared, RunSpec]) -> None:
+def _train_task(selections: list[_TrainShared], item: tuple[int, RunSpec]) -> None:
     """One training and its records; a ConMax3DError becomes the run's error.json."""
-    s, r = item
+    s, r = selections[item[0]], item[1]
     ctx = TrainContext(seed=r.trainer_seed, progress=s.progress, threads=s.config.threads)
     try:
         _run_one(
