@@ -22,18 +22,21 @@ from pathlib import Path
 
 def altered(folder: Path) -> dict[tuple[str, int, str], tuple[int, int, float]]:
     out = {}
+    changed_of: dict[Path, list[int] | None] = {}  # one read per stressed pool
     for sel_path in sorted(folder.glob("*@*/*/k*/*/selection.json")):
         run = sel_path.parent
         scene = run.parents[2].name
         config = json.loads((run / "config.json").read_text())
         offset = config.get("scene_info", {}).get("holdout_phase", 0) or 0
         done = folder / "_scenes" / f"{scene}_o{offset}" / "done.json"
-        if not done.is_file():
+        if done not in changed_of:
+            changed_of[done] = json.loads(done.read_text())["changed"] if done.is_file() else None
+        changed = changed_of[done]
+        if changed is None:
             continue
-        changed = json.loads(done.read_text())["changed"]
         picks = [p["index"] for p in json.loads(sel_path.read_text())["picks"]]
         n = sum(changed[i] for i in picks if i < len(changed))
-        key = (scene, len(picks), run.parents[1].name)
+        key = (scene, int(run.parent.name[1:]), run.parents[1].name)
         out[key] = (n, len(picks), sum(changed) / len(changed))
     return out
 

@@ -2,21 +2,12 @@
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import pytest
-
-SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "dense_table.py"
 
 
 @pytest.fixture(scope="module")
-def dense_table():
-    spec = importlib.util.spec_from_file_location("dense_table", SCRIPT)
-    assert spec and spec.loader
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def dense_table(load_script):
+    return load_script("dense_table")
 
 
 def run(psnr: float, seed: int = 0, model: str = "a") -> dict:

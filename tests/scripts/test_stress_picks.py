@@ -3,18 +3,12 @@ record of changed frames, exact."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
-SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "stress_picks.py"
 
-
-def test_counts_the_picks_the_variant_changed(tmp_path: Path) -> None:
-    spec = importlib.util.spec_from_file_location("stress_picks", SCRIPT)
-    assert spec and spec.loader
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+def test_counts_the_picks_the_variant_changed(tmp_path: Path, load_script) -> None:
+    module = load_script("stress_picks")
     scenes = tmp_path / "_scenes" / "cap@blur_o0"
     scenes.mkdir(parents=True)
     (scenes / "done.json").write_text(json.dumps({"changed": [0, 1, 1, 0, 0, 0, 1, 0]}))
