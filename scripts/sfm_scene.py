@@ -1,9 +1,12 @@
 """Reconstruct a benchmark scene with SfM (the step ``conmax3d bench`` runs for pose-free scenes).
 
-Usage: ``python scripts/sfm_scene.py SCENE [--long-side 640] [--seq-overlap 10] [--cache DIR]``.
+Usage: ``python scripts/sfm_scene.py SCENE [--long-side 640] [--seq-overlap 10] [--cache DIR]
+[--pin DIR --label NAME]``.
 Fills the cache the benchmark reads (same workspace key, for the same options), so that a
 later benchmark reuses the model, and prints one JSON line: frames, registered frames, SfM
-seconds, matcher.
+seconds, matcher. With ``--pin`` it also stores the model as ``DIR/NAME-<key>.npz``
+(:mod:`conmax3d.bench.harness.sfm_pin`) and rewrites the workspace from that pin, so this
+machine trains on exactly what every other machine that finds the pin will.
 """
 
 from __future__ import annotations
@@ -25,7 +28,11 @@ def main() -> None:
     ap.add_argument("--long-side", type=int, default=640)
     ap.add_argument("--seq-overlap", type=int, default=10)
     ap.add_argument("--cache", type=Path, default=None)
+    ap.add_argument("--pin", type=Path, default=None, help="folder to store the model in")
+    ap.add_argument("--label", default="", help="scene name in the pin's file name")
     args = ap.parse_args()
+    if args.pin is not None and not args.label:
+        ap.error("--pin needs --label")
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
     cache = args.cache or default_cache_dir()
     t_last = [time.time()]
@@ -44,6 +51,15 @@ def main() -> None:
         print(json.dumps({"scene": str(args.scene), "error": str(exc)}))
         raise SystemExit(1) from None
     info["unregistered"] = len(info["unregistered"])
+    if args.pin is not None:
+        from conmax3d.bench.harness.sfm_pin import use_pin, write_pin
+        from conmax3d.selectors.sfm import SFM_VERSION
+
+        workspace = Path(info["workspace"])
+        done = json.loads((workspace / "done.json").read_text())
+        pin = write_pin(workspace / "model", workspace.name, done, args.pin, args.label)
+        use_pin(pin, workspace, SFM_VERSION)
+        info["pin"] = str(pin)
     print(json.dumps({"scene": str(args.scene), **info}))
 
 

@@ -232,6 +232,10 @@ class BenchConfig:
             if isinstance(exc, UsageError):
                 raise
             raise InputError(f"{p}: cannot parse the benchmark config: {exc}") from None
+        sfm = data.get("sfm")
+        if isinstance(sfm, dict) and isinstance(sfm.get("pins"), str) and sfm["pins"]:
+            # Pinned SfM models travel with the configs that use them, wherever the run starts.
+            data["sfm"] = {**sfm, "pins": str((p.parent / sfm["pins"]).resolve())}
         return cls.from_dict(data)
 
     def to_dict(self) -> dict[str, Any]:

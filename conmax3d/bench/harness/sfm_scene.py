@@ -43,6 +43,9 @@ class SfMSceneOptions:
         seq_overlap: Neighbours matched per frame by sequential matching.
         exhaustive_max: Match every pair up to this many frames.
         vocab_tree: COLMAP vocabulary tree for loop closure ("" : none).
+        pins: Folder of pinned models (:mod:`conmax3d.bench.harness.sfm_pin`): a scene
+            whose workspace key has a pin there trains on the pin's model, not on a new
+            SfM build ("" : always build).
     """
 
     long_side: int = 640
@@ -50,6 +53,7 @@ class SfMSceneOptions:
     seq_overlap: int = 10
     exhaustive_max: int = 100
     vocab_tree: str = ""
+    pins: str = ""
 
     def __post_init__(self) -> None:
         check_int("sfm long_side", self.long_side, low=16)
@@ -179,7 +183,10 @@ def attach_sfm(
         "n_registered": n_reg,
         "unregistered": [frames.names[i] for i in np.flatnonzero(~registered)],
         "view_breaks": breaks,
-        **{k: run.get(k) for k in ("seconds", "cached", "matcher", "model_sizes", "n_models")},
+        **{
+            k: run.get(k)
+            for k in ("seconds", "cached", "matcher", "model_sizes", "n_models", "pinned")
+        },
         "workspace": str(workspace),
     }
     if (model / "points3D.bin").is_file():
@@ -226,4 +233,14 @@ def sfm_scene(
     )
     key = sfm_workspace_key(sfm_frames, opts.sfm_options())
     log.info("%s: SfM workspace %s", path, key)
-    return attach_sfm(frames, sfm_frames, cache_root / "sfm" / key, opts, progress)
+    workspace = cache_root / "sfm" / key
+    if opts.pins:
+        from conmax3d.bench.harness.sfm_pin import find_pin, use_pin
+        from conmax3d.selectors.sfm import SFM_VERSION
+
+        pin = find_pin(Path(opts.pins), key)
+        if pin is None:
+            log.warning("%s: no pinned SfM model for workspace %s in %s", path, key, opts.pins)
+        else:
+            use_pin(pin, workspace, SFM_VERSION)
+    return attach_sfm(frames, sfm_frames, workspace, opts, progress)
