@@ -167,3 +167,26 @@ def test_config_resolves_pins_beside_the_config(tmp_path: Path) -> None:
     loaded = BenchConfig.load(cfg)
     assert loaded.sfm["pins"] == str((tmp_path / "sfm").resolve())
     assert loaded.sfm_options().pins == loaded.sfm["pins"]
+
+
+def test_committed_pins_are_whole() -> None:
+    """Each pin in benchmarks/sfm is named after its key and indexes only what it holds."""
+    from conmax3d.bench.harness.config import BenchConfig
+
+    repo = Path(__file__).resolve().parents[3]
+    pins = sorted((repo / "benchmarks" / "sfm").glob("*.npz"))
+    assert {p.name.split("-")[0] for p in pins} >= {"beer", "bonsai"}
+    for pin in pins:
+        key, info, a = load_pin(pin)
+        assert pin.stem.endswith(key) and info["n_models"] >= 1
+        n_img, n_pts = len(a["image_names"]), len(a["points_xyz"])
+        assert a["image_w2c"].shape == (n_img, 3, 4) and a["points_rgb"].shape == (n_pts, 3)
+        assert 0 <= a["obs_image"].min() and a["obs_image"].max() < n_img
+        assert np.array_equal(np.unique(a["obs_point"]), np.arange(n_pts))  # no trackless point
+        np.testing.assert_allclose(
+            np.einsum("nij,nkj->nik", a["image_w2c"][:, :, :3], a["image_w2c"][:, :, :3]),
+            np.broadcast_to(np.eye(3), (n_img, 3, 3)),
+            atol=1e-9,
+        )
+    dense = BenchConfig.load(repo / "configs" / "bench_dense.toml")
+    assert Path(dense.sfm_options().pins) == (repo / "benchmarks" / "sfm").resolve()
