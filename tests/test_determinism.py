@@ -46,10 +46,20 @@ def test_felzenszwalb_regions_do_not_depend_on_the_tie_order(ties_reversed, monk
     img = two_flat_colours()
     seg = FelzenszwalbSegmenter(scale=50.0, sigma=0.8, min_size_frac=0.004)
     ours = seg.segment(img)
-    raw = felzenszwalb(img, scale=50.0, sigma=0.8, min_size=19, channel_axis=-1)
-    monkeypatch.setattr(np, "argsort", ties_reversed)
-    assert (felzenszwalb(img, scale=50.0, sigma=0.8, min_size=19, channel_axis=-1) != raw).any()
-    assert (seg.segment(img) == ours).all()
+    real = np.argsort
+
+    def ties_first_first(a, axis=-1, kind=None, order=None, **kw):
+        return real(a, axis=axis, kind=kind or "stable", order=order, **kw)
+
+    # The library's regions follow the tie order: compared between two orders set here,
+    # not against this CPU's default sort, which may order ties either way (an AMD EPYC's
+    # numpy orders this image's ties as ties_reversed does).
+    raw = {}
+    for name, argsort in (("first", ties_first_first), ("reversed", ties_reversed)):
+        monkeypatch.setattr(np, "argsort", argsort)
+        raw[name] = felzenszwalb(img, scale=50.0, sigma=0.8, min_size=19, channel_axis=-1)
+        assert (seg.segment(img) == ours).all(), name
+    assert (raw["first"] != raw["reversed"]).any()
 
 
 def test_the_swap_is_scoped_and_restored_after_an_error():
