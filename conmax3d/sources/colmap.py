@@ -182,11 +182,16 @@ def point_depth_bounds(rec: Any, images: list[Any], c2w: np.ndarray) -> np.ndarr
     return out
 
 
+def image_w2c(im: Any) -> np.ndarray:
+    """A pycolmap image's ``(3, 4)`` world-to-camera, OpenCV axes, as the model stores it."""
+    pose = im.cam_from_world  # a method in pycolmap >= 3.12, a property before
+    return np.asarray((pose() if callable(pose) else pose).matrix())
+
+
 def image_c2w(im: Any) -> np.ndarray:
     """A pycolmap image's ``(4, 4)`` camera-to-world, OpenCV axes."""
     w2c = np.eye(4)
-    pose = im.cam_from_world  # a method in pycolmap >= 3.12, a property before
-    w2c[:3, :] = (pose() if callable(pose) else pose).matrix()
+    w2c[:3, :] = image_w2c(im)
     return np.asarray(np.linalg.inv(w2c))
 
 

@@ -61,9 +61,9 @@ def _quat_wxyz(R: np.ndarray) -> np.ndarray:
 
 def model_arrays(model_dir: Path) -> dict[str, np.ndarray]:
     """The arrays of a pin, read from a COLMAP model folder (registered images only)."""
-    import pycolmap
+    from conmax3d.sources.colmap import image_w2c, read_model
 
-    rec = pycolmap.Reconstruction(str(model_dir))
+    rec = read_model(model_dir)
     cam_ids = sorted(rec.cameras)
     cam_index = {c: i for i, c in enumerate(cam_ids)}
     n_par = max(len(rec.cameras[c].params) for c in cam_ids)
@@ -90,7 +90,7 @@ def model_arrays(model_dir: Path) -> dict[str, np.ndarray]:
         "cam_params": cam_params,
         "image_names": np.array([im.name for im in images]),
         "image_camera": np.array([cam_index[im.camera_id] for im in images], dtype=np.int32),
-        "image_w2c": np.array([im.cam_from_world().matrix() for im in images]).reshape(-1, 3, 4),
+        "image_w2c": np.array([image_w2c(im) for im in images]).reshape(-1, 3, 4),
         "points_xyz": np.array([p.xyz for p in pts], dtype=np.float64).reshape(-1, 3),
         "points_rgb": np.array([p.color for p in pts], dtype=np.uint8).reshape(-1, 3),
         "points_error": np.array([p.error for p in pts], dtype=np.float64),
@@ -223,12 +223,9 @@ def materialize_pin(pin: Path, workspace: Path, version: int) -> dict[str, Any]:
 
 def use_pin(pin: Path, workspace: Path, version: int) -> dict[str, Any]:
     """The workspace's ``done.json`` once it holds the pin's model (written when it does not)."""
-    done = workspace / "done.json"
-    if done.is_file():
-        try:
-            info: dict[str, Any] = json.loads(done.read_text())
-        except (OSError, ValueError):
-            info = {}
-        if info.get("pinned") == pin.name and info.get("v") == version:
-            return info
+    from conmax3d.selectors.sfm import reuse_workspace
+
+    info = reuse_workspace(workspace, version)
+    if info is not None and info.get("pinned") == pin.name:
+        return info
     return materialize_pin(pin, workspace, version)

@@ -91,6 +91,7 @@ def sfm_cameras(
     import pycolmap
 
     from conmax3d.selectors.sfm import _image_names
+    from conmax3d.sources.colmap import image_c2w
 
     rec = pycolmap.Reconstruction(str(model_dir))
     index = {name: i for i, name in enumerate(_image_names(n_frames))}
@@ -101,9 +102,7 @@ def sfm_cameras(
         i = index.get(image.name)
         if i is None or not image.has_pose:
             continue
-        w2c = np.eye(4)
-        w2c[:3] = image.cam_from_world().matrix()
-        c2w[i] = np.linalg.inv(w2c)
+        c2w[i] = image_c2w(image)
         cam = rec.cameras[image.camera_id]
         k = np.asarray(cam.calibration_matrix(), dtype=np.float64)
         k[0] *= size[0] / cam.width
