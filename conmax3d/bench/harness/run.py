@@ -139,6 +139,21 @@ def selector_identity(method: str, params: dict[str, Any] | None) -> dict[str, A
     return jsonable({"class": f"{cls.__module__}.{cls.__qualname__}", "params": fields})
 
 
+def _comparable(settings: Any) -> Any:
+    """``settings`` as compared on resume: through JSON, so that tuples and lists, ints and
+    floats agree, and with the pinned builds' folder reduced to whether one is named.
+
+    Where the pins lie is not what a run depends on (the pin's key and the model's
+    fingerprint, in the record's ``scene_info``, are), and the folder is absolute: without
+    this, a run made from one checkout would be run again from another.
+    """
+    out = json.loads(json.dumps(settings))
+    sfm = out.get("sfm") if isinstance(out, dict) else None
+    if isinstance(sfm, dict) and "pins" in sfm:
+        sfm["pins"] = bool(sfm["pins"])
+    return out
+
+
 def _is_done(folder: Path, settings: dict[str, Any]) -> bool:
     """A run is done when its metrics.json exists and its settings equal ``settings``."""
     if not (folder / "metrics.json").is_file():
@@ -147,8 +162,7 @@ def _is_done(folder: Path, settings: dict[str, Any]) -> bool:
         old = json.loads((folder / "config.json").read_text()).get("settings")
     except (OSError, ValueError):
         return False
-    # Compare through JSON so that tuples and lists, ints and floats agree.
-    if json.loads(json.dumps(old)) != json.loads(json.dumps(settings)):
+    if _comparable(old) != _comparable(settings):
         log.warning("%s: finished with other settings; running it again", folder)
         return False
     return True

@@ -363,6 +363,22 @@ def test_a_selector_under_a_reused_name_is_not_resumed() -> None:
     )
 
 
+def test_a_run_is_resumed_from_another_checkout_of_the_same_pins(tmp_path: Path) -> None:
+    from conmax3d.bench.harness.run import _is_done
+
+    def settings(pins: str) -> dict[str, Any]:
+        return {"long_side": 252, "sfm": {"pins": pins}, "lpips": ("alex",)}
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "metrics.json").write_text("{}")
+    (run / "config.json").write_text(json.dumps({"settings": settings("/a/benchmarks/sfm")}))
+    assert _is_done(run, settings("/b/benchmarks/sfm"))
+    # Pinned or not, and every other setting, still tell runs apart.
+    assert not _is_done(run, settings(""))
+    assert not _is_done(run, {**settings("/b/benchmarks/sfm"), "long_side": 504})
+
+
 @dataclass
 class SlowMeanBackend(MeanImageBackend):
     """The mean-image backend that holds each training for a moment and notes when it ran
