@@ -45,12 +45,15 @@ class ExtraTerms:
         terms: The added terms (items indexed by frame, as the concept items).
         groups: ``(N,)`` group of each frame, at most one pick per group (near-duplicates),
             or None.
+        candidates: Frames the constrained picks may take (a subset of the pool), or None
+            for the whole pool.
         stats: Numbers for ``selection.json``'s stats.
         timings: Seconds per stage.
     """
 
     terms: list[Term]
     groups: np.ndarray | None = None
+    candidates: list[int] | None = None
     stats: dict[str, Any] = field(default_factory=dict)
     timings: dict[str, float] = field(default_factory=dict)
 
@@ -321,8 +324,9 @@ def select_by_coverage(
         terms = [*terms, *added]
     # With a budget of 1, only the first end is forced; the greedy order goes on from it.
     seeds = list(dict.fromkeys([pool[0], pool[-1]]))[:k] if first == "ends" and pool else []
+    allowed = extra.candidates if extra is not None and extra.candidates is not None else pool
     steps = greedy_after(
-        objective, n_obj, len(pool), seeds, weights=weights, candidates=pool, groups=groups
+        objective, n_obj, len(pool), seeds, weights=weights, candidates=allowed, groups=groups
     )
     if groups is not None and len(steps) >= min(strata if strata > 0 else k, len(pool)):
         # Past the k constrained picks (strata, or a variant's groups: one pick per motion

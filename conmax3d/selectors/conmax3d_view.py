@@ -54,7 +54,7 @@ from conmax3d.features.motion import keyframe_motion, step_motion
 from conmax3d.registry import SELECTORS
 from conmax3d.selectors.base import SelectContext
 from conmax3d.selectors.conmax3d import ConMax3D, ExtraTerms
-from conmax3d.selectors.motion import motion_segments
+from conmax3d.selectors.motion import motion_segments, segment_cores
 
 if TYPE_CHECKING:
     from conmax3d.sources.base import FrameSet
@@ -128,6 +128,13 @@ class ConMax3DView(ConMax3D):
             partition matroid, so a still pause, which adds no motion, lies in one segment), the
             objective choosing the frame of each; ``"free"``: the near-duplicate groups
             only. Without capture order both are ``"free"``.
+        core: With ``spacing = "segments"`` in capture order, the middle share of each
+            segment's motion extent its pick may come from
+            (:func:`conmax3d.selectors.motion.segment_cores`; 1: anywhere in it), among
+            the segment's frames of its best quality level (with ``quality``; when none of
+            them is in the middle, any of them). Below 1 it keeps the gap between
+            neighbouring picks between ``1 - core`` and ``1 + core`` segment lengths
+            unless the middle holds only worse frames.
         index_share: In capture order, the share of the frame count in the viewpoint
             coordinate (:func:`conmax3d.coverage.viewpoint.blend_with_index`; 0: the image
             motion alone, 1: the count of frames that moved, which is even spacing in
@@ -143,6 +150,7 @@ class ConMax3DView(ConMax3D):
     spacing: str = "segments"
     motion: str = "keyframe"
     index_share: float = 0.0
+    core: float = 1.0
     name: str = field(default="conmax3d", init=False)
 
     def __post_init__(self) -> None:
@@ -155,6 +163,7 @@ class ConMax3DView(ConMax3D):
         check_choice("spacing", self.spacing, SPACINGS)
         check_choice("motion", self.motion, MOTIONS)
         check_float("index_share", self.index_share, low=0.0, high=1.0)
+        check_float("core", self.core, low=0.0, high=1.0, low_open=True)
 
     def concept_min_cluster_size(self, n_frames: int) -> int | None:
         if self.min_cluster_size is not None:
@@ -210,10 +219,17 @@ class ConMax3DView(ConMax3D):
         view_items, n_view, w_view = geo.elements(k, levels)
         local_groups = geo.groups
         ordered = geo.ordered
+        candidates = None
         if ordered and self.spacing == "segments" and len(pool):
             local_groups = np.zeros(len(pool), dtype=np.int64)
-            for g, seg in enumerate(motion_segments(geo.from_first(), k)):
+            segments = motion_segments(geo.from_first(), k)
+            for g, seg in enumerate(segments):
                 local_groups[seg] = g
+            if self.core < 1:
+                keep = segment_cores(
+                    geo.from_first(), segments, self.core, levels if self.quality else None
+                )
+                candidates = [int(i) for i in np.asarray(pool)[keep]]
         items = [np.zeros(0, np.int64) for _ in range(n)]
         for j, i in enumerate(pool):
             items[i] = view_items[j]
@@ -231,6 +247,7 @@ class ConMax3DView(ConMax3D):
             groups=groups
             if self.duplicate > 0 or (ordered and self.spacing == "segments")
             else None,
+            candidates=candidates,
             stats=stats,
             timings={"frame quality": t1 - t0, "viewpoint": time.perf_counter() - t1},
         )

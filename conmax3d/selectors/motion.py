@@ -71,6 +71,53 @@ def motion_segments(cumulative: np.ndarray, k: int) -> list[list[int]]:
     return segments
 
 
+def segment_cores(
+    coordinate: np.ndarray,
+    segments: list[list[int]],
+    core: float,
+    levels: np.ndarray | None = None,
+) -> np.ndarray:
+    """Which positions lie in the middle ``core`` share of their segment's motion extent.
+
+    A segment whose frames span ``[a, b]`` along ``coordinate`` keeps the frames within
+    ``core * (b - a) / 2`` of ``(a + b) / 2``. With ``levels``, the middle keeps only its
+    frames of its best level; when that is the lowest level (0) and the segment has better
+    frames, the segment's frames of its best level are kept instead, wherever they lie. So
+    a pick leaves the middle only to avoid a bad frame (quality below the first threshold,
+    :data:`conmax3d.coverage.viewpoint.QUALITY_THRESHOLDS`), not for a slightly better one.
+    When nothing is in the middle, the frame nearest the centre stays (ties: the lowest
+    position), so every segment keeps a candidate.
+
+    Args:
+        coordinate: ``(N,)`` non-decreasing motion coordinate.
+        segments: Consecutive position lists (:func:`motion_segments`).
+        core: Share of each segment kept, in ``(0, 1]`` (1: every frame).
+        levels: ``(N,)`` integer quality level of each position (higher is better), or
+            None.
+
+    Returns:
+        ``(N,)`` bool mask.
+    """
+    m = np.asarray(coordinate, dtype=np.float64)
+    keep = np.zeros(len(m), dtype=bool)
+    for seg in segments:
+        pos = np.asarray(seg, dtype=np.int64)
+        a, b = m[pos[0]], m[pos[-1]]
+        off = np.abs(m[pos] - (a + b) / 2)
+        middle = off <= core * (b - a) / 2 + 1e-12 * max(1.0, abs(b))
+        if levels is not None:
+            lv = np.asarray(levels)[pos]
+            inner = lv[middle].max() if middle.any() else -1
+            if inner > 0 or inner == lv.max():
+                middle &= lv == inner
+            else:  # only the worst level in the middle: leave it for the segment's best
+                middle = lv == lv.max()
+            off = np.where(middle, off, np.inf)
+        keep[pos[middle]] = True
+        keep[pos[int(np.argmin(off))]] = True
+    return keep
+
+
 @SELECTORS.register("motion")
 @dataclass
 class MotionSelector:

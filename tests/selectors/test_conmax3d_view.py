@@ -149,6 +149,50 @@ def test_spacing_picks_k_distinct_frames_and_segments_spread_them(
             assert len({owner[i] for i in sel.indices}) == 4
 
 
+def test_segment_cores_keep_the_middle_of_each_segment():
+    from conmax3d.selectors.motion import segment_cores
+
+    even = np.arange(10.0)
+    segs = [[0, 1, 2, 3, 4], [5, 6, 7, 8, 9]]
+    assert np.flatnonzero(segment_cores(even, segs, 0.5)).tolist() == [1, 2, 3, 6, 7, 8]
+    assert np.flatnonzero(segment_cores(even, segs, 0.01)).tolist() == [2, 7]
+    assert segment_cores(even, segs, 1.0).all()
+    # No frame in the middle: the one nearest the centre stays (ties: the first).
+    lopsided = np.array([0.0, 0.1, 0.2, 5.0])
+    assert np.flatnonzero(segment_cores(lopsided, [[0, 1, 2, 3]], 0.5)).tolist() == [2]
+    assert np.flatnonzero(segment_cores(np.zeros(3), [[0, 1, 2]], 0.5)).tolist() == [0, 1, 2]
+    # With quality levels, a worse frame in the middle gives way to the best level's frames.
+    # With quality levels: the middle's best level; a middle of bad frames (level 0) gives
+    # way to the segment's best frames, a slightly worse middle (level 1) does not.
+    levels = np.array([2, 2, 0, 1, 2, 2, 2, 2, 2, 2])
+    assert np.flatnonzero(segment_cores(even, segs, 0.5, levels)).tolist() == [1, 6, 7, 8]
+    levels = np.array([2, 0, 0, 0, 2, 1, 1, 1, 1, 2])
+    assert np.flatnonzero(segment_cores(even, segs, 0.5, levels)).tolist() == [0, 4, 6, 7, 8]
+    levels = np.zeros(10, dtype=int)
+    assert np.flatnonzero(segment_cores(even, segs, 0.5, levels)).tolist() == [1, 2, 3, 6, 7, 8]
+    with pytest.raises(UsageError, match="core"):
+        ConMax3DView(core=0.0)
+    with pytest.raises(UsageError, match="core"):
+        ConMax3DView(core=1.5)
+
+
+def test_core_takes_each_pick_from_the_middle_of_its_segment(synthetic_scene, tmp_path):
+    from conmax3d.features.frame_quality import measure_frames
+    from conmax3d.selectors.motion import motion_segments, segment_cores
+    from conmax3d.sources import open_source
+
+    frames = open_source(synthetic_scene)
+    geo = viewpoint_geometry(
+        measure_frames(frames, range(len(frames))).thumbs, order="capture", duplicate=0.25
+    )
+    method = ConMax3DView(order="capture", core=0.3, quality=False, embedder="color", dims=4)
+    sel = conmax3d.select(synthetic_scene, 4, method=method, cache_dir=tmp_path)
+    segs = motion_segments(geo.from_first(), 4)
+    keep = segment_cores(geo.from_first(), segs, 0.3)
+    assert len(set(sel.indices)) == 4 and all(keep[i] for i in sel.indices)
+    assert not keep.all()  # the constraint is not empty on this scene
+
+
 def test_another_k_from_a_warm_cache_decodes_no_frame(synthetic_scene, tmp_path, monkeypatch):
     from conmax3d.sources.base import FrameSet
 
