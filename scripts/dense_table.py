@@ -162,6 +162,59 @@ def targets(cells: dict[tuple[str, int, str], list[dict]], rename: dict[str, str
     return "\n".join(lines)
 
 
+VARIANTS = ("pause", "blur", "exposure")
+
+
+def ceiling(cells: dict[tuple[str, int, str], list[dict]], rename: dict[str, str]) -> str:
+    """What the stress variants cost uniform, and what a selector that matched uniform on
+    the clean scene and lost nothing to the stress would gain over it.
+
+    Per scene and k with a clean uniform run: uniform's PSNR loss under each variant (its
+    clean cell minus the variant's, on the same build and trainer seeds), and their mean
+    over the four cells (clean counts 0), the "immune at uniform" gain; then, for every
+    other method with all four cells, its mean difference to uniform over the four, which
+    is exactly that gain, plus its clean cell's difference to uniform, plus its own change
+    under the stress (its variant cells minus its clean cell, summed over the three
+    variants and divided by four).
+    """
+    lines = [
+        "| scene | k | uniform clean | uniform's loss: pause / blur / exposure "
+        "| immune at uniform (mean of 4) | method: Δ mean of 4 = immune + clean Δ + own change |",
+        "|---|---:|---:|---|---:|---|",
+    ]
+    ceilings: list[float] = []
+    for scene, k in sorted({(s, k) for s, k, _ in cells if "@" not in s}):
+        base = cells.get((scene, k, "uniform"))
+        if not base or not all((f"{scene}@{v}", k, "uniform") in cells for v in VARIANTS):
+            continue
+        loss = [-delta(cells[(f"{scene}@{v}", k, "uniform")], base)[0] for v in VARIANTS]
+        immune = float(np.mean([0.0, *loss]))
+        ceilings.append(immune)
+        parts = []
+        for m in sorted({m for s, kk, m in cells if s == scene and kk == k} - {"uniform"}):
+            if not all((f"{scene}@{v}", k, m) in cells for v in VARIANTS):
+                continue
+            clean = delta(cells[(scene, k, m)], base)[0]
+            vs_u = [clean] + [
+                delta(cells[(f"{scene}@{v}", k, m)], cells[(f"{scene}@{v}", k, "uniform")])[0]
+                for v in VARIANTS
+            ]
+            kept = [delta(cells[(f"{scene}@{v}", k, m)], cells[(scene, k, m)])[0] for v in VARIANTS]
+            own = float(np.sum(kept)) / 4
+            parts.append(f"{m}: {np.mean(vs_u):+.2f} = {immune:+.2f} {clean:+.2f} {own:+.2f}")
+        lines.append(
+            f"| {_label(scene, rename)} | {k} | {np.mean([r['psnr'] for r in base]):.2f} | "
+            + " / ".join(f"{x:+.2f}" for x in loss)
+            + f" | {immune:+.2f} | {'; '.join(parts) or '–'} |"
+        )
+    if ceilings:
+        lines.append(
+            f"\nImmune at uniform, mean over {len(ceilings)} (scene, k): "
+            f"{np.mean(ceilings):+.2f} dB"
+        )
+    return "\n".join(lines)
+
+
 def _mean(values: list[float]) -> str:
     return f"{np.mean(values):+.2f} ({len(values)})" if values else "–"
 
@@ -177,6 +230,9 @@ def main() -> None:
     ap.add_argument("--rename", nargs="*", default=[], help="OLD=NEW scene labels")
     ap.add_argument("--targets", action="store_true", help="also print issue 12's target figures")
     ap.add_argument("--methods", nargs="*", help="only these rows (default: every method)")
+    ap.add_argument(
+        "--ceiling", action="store_true", help="also print what the stress costs uniform"
+    )
     args = ap.parse_args()
     rename = dict(r.split("=", 1) for r in args.rename)
     cells = load(args.folders)
@@ -186,6 +242,9 @@ def main() -> None:
     if args.targets:
         print()
         print(targets(cells, rename))
+    if args.ceiling:
+        print()
+        print(ceiling(cells, rename))
 
 
 if __name__ == "__main__":

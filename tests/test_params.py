@@ -31,7 +31,7 @@ def test_list_params_prints_every_field_and_its_default(capsys):
     for f in parameters(SELECTORS.get("conmax3d-paper")):
         line = next(x for x in out.splitlines() if x.split()[:1] == [f.name])
         assert repr(f.default) in line
-    assert main(["list", "--params", "uniform"]) == 0
+    assert main(["list", "--params", "random"]) == 0
     assert "no parameters" in capsys.readouterr().out
     assert main(["list", "--params", "nope"]) == 2
 

@@ -29,6 +29,20 @@ def evenly_spaced(n: int, m: int) -> list[int]:
     return [int(p) for p in np.floor(np.linspace(0, n - 1, m) + 0.5)]
 
 
+def centred_spaced(n: int, m: int) -> list[int]:
+    """``m`` distinct positions in ``[0, n)``: the middles of ``m`` equal parts of it.
+
+    ``floor((i + 0.5) * n / m)`` for ``i < m`` (``m`` clipped to ``n``): the same spacing as
+    :func:`evenly_spaced` up to ``n / m`` against ``(n - 1) / (m - 1)``, but half a step in
+    from each end instead of on them.
+    """
+    m = min(m, n)
+    if m <= 0:
+        return []
+    # Spacing n / m >= 1, so the positions are distinct.
+    return [int(p) for p in np.floor((np.arange(m) + 0.5) * n / m)]
+
+
 def even_windows(pool: list[int], m: int) -> list[list[int]]:
     """Split ``pool`` (in order) into ``min(m, len(pool))`` consecutive windows.
 

@@ -125,6 +125,25 @@ def test_even_windows_exact() -> None:
 def test_uniform_follows_pool_order(posed: FrameSet) -> None:
     res = SELECTORS.create("uniform").select(posed, 3, SelectContext(pool=[2, 3, 5, 8, 11]))
     assert res.indices == [2, 5, 11]
+    res = SELECTORS.create("uniform", anchor="centres").select(
+        posed, 2, SelectContext(pool=[2, 3, 5, 8, 11])
+    )
+    assert res.indices == [3, 8]
+    with pytest.raises(UsageError, match="anchor"):
+        SELECTORS.create("uniform", anchor="middle")
+
+
+def test_centred_spacing_takes_the_middles_of_equal_parts() -> None:
+    from conmax3d.selectors.windows import centred_spaced
+
+    assert centred_spaced(10, 3) == [1, 5, 8]
+    assert centred_spaced(10, 10) == list(range(10))
+    assert centred_spaced(3, 5) == [0, 1, 2] and centred_spaced(5, 1) == [2]
+    assert centred_spaced(4, 0) == []
+    for n, m in [(220, 20), (617, 40), (7, 6)]:
+        pos = centred_spaced(n, m)
+        gaps = np.diff(pos)
+        assert len(set(pos)) == m and gaps.min() >= np.floor(n / m) and gaps.max() <= np.ceil(n / m)
 
 
 # ---------------------------------------------------------------- fvs

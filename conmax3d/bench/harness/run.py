@@ -43,6 +43,7 @@ so the spread between two trainings of the same selection is measured too.
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import json
 import logging
 import os
@@ -154,6 +155,30 @@ def _comparable(settings: Any) -> Any:
     return out
 
 
+def _without_new_defaults(settings: dict[str, Any], old: Any) -> dict[str, Any]:
+    """``settings`` without the selector parameters that ``old`` does not record and that
+    hold their class's default: a parameter added later, whose default keeps the selector
+    as it was, does not make every recorded run of it run again."""
+    try:
+        new_sel, old_sel = settings["selector"], old["selector"]
+        if new_sel["class"] != old_sel["class"]:
+            return settings
+        module, _, qualname = new_sel["class"].rpartition(".")
+        cls = getattr(importlib.import_module(module), qualname)
+        defaults = {
+            f.name: f.default
+            for f in dataclasses.fields(cls)
+            if f.default is not dataclasses.MISSING
+        }
+    except (KeyError, TypeError, AttributeError, ImportError, ValueError):
+        return settings
+    params = dict(new_sel["params"])
+    for key in set(params) - set(old_sel["params"]):
+        if key in defaults and json.dumps(jsonable(defaults[key])) == json.dumps(params[key]):
+            del params[key]
+    return {**settings, "selector": {**new_sel, "params": params}}
+
+
 def _is_done(folder: Path, settings: dict[str, Any]) -> bool:
     """A run is done when its metrics.json exists and its settings equal ``settings``."""
     if not (folder / "metrics.json").is_file():
@@ -162,7 +187,7 @@ def _is_done(folder: Path, settings: dict[str, Any]) -> bool:
         old = json.loads((folder / "config.json").read_text()).get("settings")
     except (OSError, ValueError):
         return False
-    if _comparable(old) != _comparable(settings):
+    if _comparable(old) != _comparable(_without_new_defaults(settings, old)):
         log.warning("%s: finished with other settings; running it again", folder)
         return False
     return True

@@ -379,6 +379,24 @@ def test_a_run_is_resumed_from_another_checkout_of_the_same_pins(tmp_path: Path)
     assert not _is_done(run, {**settings("/b/benchmarks/sfm"), "long_side": 504})
 
 
+def test_a_parameter_added_with_its_old_behaviour_as_default_keeps_the_runs(
+    tmp_path: Path,
+) -> None:
+    from conmax3d.bench.harness.run import _is_done, selector_identity
+
+    now = selector_identity("conmax3d", None)
+    assert now["params"]["core"] == 1.0
+    before = {**now, "params": {k: v for k, v in now["params"].items() if k != "core"}}
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "metrics.json").write_text("{}")
+    (run / "config.json").write_text(json.dumps({"settings": {"selector": before}}))
+    assert _is_done(run, {"selector": now})
+    # Not when the new parameter is set to something else, or an old one changed.
+    assert not _is_done(run, {"selector": selector_identity("conmax3d", {"core": 0.5})})
+    assert not _is_done(run, {"selector": selector_identity("conmax3d", {"view": 2.0})})
+
+
 @dataclass
 class SlowMeanBackend(MeanImageBackend):
     """The mean-image backend that holds each training for a moment and notes when it ran
