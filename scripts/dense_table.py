@@ -204,7 +204,7 @@ def ceiling(cells: dict[tuple[str, int, str], list[dict]], rename: dict[str, str
             parts.append(f"{m}: {np.mean(vs_u):+.2f} = {immune:+.2f} {clean:+.2f} {own:+.2f}")
         lines.append(
             f"| {_label(scene, rename)} | {k} | {np.mean([r['psnr'] for r in base]):.2f} | "
-            + " / ".join(f"{x:+.2f}" for x in loss)
+            + " / ".join(f"{round(x, 2) + 0.0:+.2f}" for x in loss)
             + f" | {immune:+.2f} | {'; '.join(parts) or '–'} |"
         )
     if ceilings:

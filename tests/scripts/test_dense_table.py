@@ -41,3 +41,24 @@ def test_targets_per_method(dense_table):
     )
     motion = next(line for line in lines if line.startswith("| motion |"))
     assert "| +1.50 (1) |" in motion  # against sharpness only, not itself
+
+
+def test_ceiling_splits_a_methods_gain_exactly(dense_table):
+    cells = {
+        ("s", 20, "uniform"): [run(20.0)],
+        ("s@pause", 20, "uniform"): [run(19.0)],
+        ("s@blur", 20, "uniform"): [run(20.0)],
+        ("s@exposure", 20, "uniform"): [run(17.0)],
+        ("s", 20, "m"): [run(20.5)],
+        ("s@pause", 20, "m"): [run(20.5)],
+        ("s@blur", 20, "m"): [run(20.0)],
+        ("s@exposure", 20, "m"): [run(20.5)],
+        ("s", 20, "partial"): [run(21.0)],  # no variant cells: left out of the split
+    }
+    out = dense_table.ceiling(cells, {})
+    row = next(line for line in out.splitlines() if line.startswith("| s |"))
+    # uniform loses 1 / 0 / 3 (mean of four with clean: 1.0); m is +0.5 clean, and its
+    # variants are 0 / -0.5 / 0 from its clean cell: +0.5 / +1.5 / +0 / +3.5 -> 1.375
+    assert "| +1.00 / +0.00 / +3.00 | +1.00 |" in row
+    assert "m: +1.38 = +1.00 +0.50 -0.12" in row and "partial" not in row
+    assert out.endswith("mean over 1 (scene, k): +1.00 dB")
