@@ -32,7 +32,14 @@ import numpy as np
 
 
 def load(folders: list[Path]) -> dict[tuple[str, int, str], list[dict]]:
+    """Every finished run under ``folders``, by (scene, k, method).
+
+    A run found in two folders with the same identity and the same scores (one record
+    copied into another folder to be reused by a resumed benchmark) counts once; two
+    different runs that share an identity (another build or code) both count.
+    """
     cells: dict[tuple[str, int, str], list[dict]] = defaultdict(list)
+    seen: set[tuple] = set()
     for folder in folders:
         for metrics in sorted(folder.glob("*/*/k*/*/metrics.json")):
             run = json.loads(metrics.read_text())
@@ -40,6 +47,11 @@ def load(folders: list[Path]) -> dict[tuple[str, int, str], list[dict]]:
             scene = metrics.parents[3].name
             info = run["run"]
             config = json.loads((metrics.parent / "config.json").read_text())
+            key = (scene, metrics.parent.name, json.dumps(info, sort_keys=True))
+            key += (json.dumps(run["mean"], sort_keys=True),)
+            if key in seen:
+                continue
+            seen.add(key)
             cells[(scene, int(info["k"]), method_label(info["method"], config))].append(
                 {
                     **run["mean"],

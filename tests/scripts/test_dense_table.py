@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import pytest
 
 
@@ -62,3 +64,25 @@ def test_ceiling_splits_a_methods_gain_exactly(dense_table):
     assert "| +1.00 / +0.00 / +3.00 | +1.00 |" in row
     assert "m: +1.38 = +1.00 +0.50 -0.12" in row and "partial" not in row
     assert out.endswith("mean over 1 (scene, k): +1.00 dB")
+
+
+def _record(folder, method: str, psnr: float, trainer_seed: int = 0) -> None:
+    run_dir = folder / "s" / method / "k20" / f"s0t{trainer_seed}_splat-cpu"
+    run_dir.mkdir(parents=True)
+    info = {"scene": "s", "method": method, "k": 20, "seed": 0, "trainer_seed": trainer_seed}
+    mean = {"psnr": psnr, "ssim": 0.8, "lpips_alex": 0.2}
+    (run_dir / "metrics.json").write_text(json.dumps({"run": info, "mean": mean}))
+    (run_dir / "timings.json").write_text(json.dumps({"backend_train": 10.0}))
+    (run_dir / "config.json").write_text(json.dumps({"selector": {"name": method}}))
+
+
+def test_a_copied_run_counts_once(dense_table, tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    _record(a, "uniform", 20.0)
+    _record(b, "uniform", 20.0)  # the same record, copied to be reused by a resumed run
+    _record(a, "m", 21.0)
+    _record(b, "m", 22.0)  # the same identity, another result (another build): both count
+    _record(b, "m", 23.0, trainer_seed=1)
+    cells = dense_table.load([a, b])
+    assert [r["psnr"] for r in cells[("s", 20, "uniform")]] == [20.0]
+    assert sorted(r["psnr"] for r in cells[("s", 20, "m")]) == [21.0, 22.0, 23.0]
