@@ -227,6 +227,43 @@ def ceiling(cells: dict[tuple[str, int, str], list[dict]], rename: dict[str, str
     return "\n".join(lines)
 
 
+def matrix(
+    cells: dict[tuple[str, int, str], list[dict]],
+    rename: dict[str, str],
+    methods: list[str] | None = None,
+) -> str:
+    """One row per scene, variant and k, one column per method: uniform's PSNR, and every
+    other method's difference to it (as in the table, :func:`delta`); the best mean PSNR of
+    the row in bold, "–" where a method has no run. Columns follow ``methods`` (default:
+    uniform, then the others by name)."""
+    names = methods or sorted({m for _, _, m in cells}, key=lambda m: (m != "uniform", m))
+    lines = [
+        "| scene | k | " + " | ".join(names) + " |",
+        "|---|---:|" + "---:|" * len(names),
+    ]
+    for scene, k in sorted({(s, k) for s, k, _ in cells}):
+        base = cells.get((scene, k, "uniform"), [])
+        means = {
+            m: float(np.mean([r["psnr"] for r in cells[(scene, k, m)]]))
+            for m in names
+            if (scene, k, m) in cells
+        }
+        best = max(means.values()) if means else None
+        row = []
+        for m in names:
+            if m not in means:
+                row.append("–")
+                continue
+            if m == "uniform" or not base:
+                text = f"{means[m]:.2f}"
+            else:
+                value, mark = delta(cells[(scene, k, m)], base)
+                text = f"{value:+.2f}{mark}"
+            row.append(f"**{text}**" if means[m] == best and len(means) > 1 else text)
+        lines.append(f"| {_label(scene, rename)} | {k} | " + " | ".join(row) + " |")
+    return "\n".join(lines)
+
+
 def _mean(values: list[float]) -> str:
     return f"{np.mean(values):+.2f} ({len(values)})" if values else "–"
 
@@ -245,12 +282,21 @@ def main() -> None:
     ap.add_argument(
         "--ceiling", action="store_true", help="also print what the stress costs uniform"
     )
+    ap.add_argument(
+        "--matrix",
+        action="store_true",
+        help="print instead a row per scene and k, a column per method (uniform's PSNR, "
+        "the others' difference to it)",
+    )
     args = ap.parse_args()
     rename = dict(r.split("=", 1) for r in args.rename)
     cells = load(args.folders)
     if args.methods:
         cells = {c: runs for c, runs in cells.items() if c[2] in args.methods}
-    print(table(cells, rename))
+    if args.matrix:
+        print(matrix(cells, rename, args.methods))
+    else:
+        print(table(cells, rename))
     if args.targets:
         print()
         print(targets(cells, rename))

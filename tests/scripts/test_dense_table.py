@@ -86,3 +86,16 @@ def test_a_copied_run_counts_once(dense_table, tmp_path):
     cells = dense_table.load([a, b])
     assert [r["psnr"] for r in cells[("s", 20, "uniform")]] == [20.0]
     assert sorted(r["psnr"] for r in cells[("s", 20, "m")]) == [21.0, 22.0, 23.0]
+
+
+def test_matrix_rows_columns_and_best(dense_table):
+    cells = {
+        ("s", 20, "uniform"): [run(20.0), run(21.0, seed=1)],
+        ("s", 20, "m"): [run(22.0)],  # against uniform's seed-0 run: +2
+        ("s", 20, "n"): [run(19.0)],
+        ("s@blur", 20, "uniform"): [run(18.0)],
+    }
+    out = dense_table.matrix(cells, {"s": "scene"}, ["uniform", "m", "n"]).splitlines()
+    assert out[0] == "| scene | k | uniform | m | n |"
+    assert out[2] == "| scene | 20 | 20.50 | **+2.00** | -1.00 |"
+    assert out[3] == "| scene@blur | 20 | 18.00 | – | – |"  # alone in its row: not bold
