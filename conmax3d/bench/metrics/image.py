@@ -66,8 +66,13 @@ def _filter_valid(x: np.ndarray, g: np.ndarray) -> np.ndarray:
     """Separable correlation of a ``(H, W, C)`` array, keeping only full windows."""
     n = g.size
     h, w = x.shape[0] - n + 1, x.shape[1] - n + 1
-    rows = sum(g[i] * x[i : i + h] for i in range(n))
-    return sum(g[j] * rows[:, j : j + w] for j in range(n))
+    rows = g[0] * x[:h]
+    for i in range(1, n):
+        rows = rows + g[i] * x[i : i + h]
+    out = g[0] * rows[:, :w]
+    for j in range(1, n):
+        out = out + g[j] * rows[:, j : j + w]
+    return out
 
 
 def ssim(render: np.ndarray, target: np.ndarray) -> float:
