@@ -233,9 +233,10 @@ def matrix(
     methods: list[str] | None = None,
 ) -> str:
     """One row per scene, variant and k, one column per method: uniform's PSNR, and every
-    other method's difference to it (as in the table, :func:`delta`); the best mean PSNR of
-    the row in bold, "–" where a method has no run. Columns follow ``methods`` (default:
-    uniform, then the others by name)."""
+    other method's difference to it (as in the table, :func:`delta`); the best of the row in
+    bold (by that difference, uniform's being 0, so that a row whose runs span two SfM builds
+    ranks each method against uniform on its own build), "–" where a method has no run.
+    Columns follow ``methods`` (default: uniform, then the others by name)."""
     names = methods or sorted({m for _, _, m in cells}, key=lambda m: (m != "uniform", m))
     lines = [
         "| scene | k | " + " | ".join(names) + " |",
@@ -243,23 +244,26 @@ def matrix(
     ]
     for scene, k in sorted({(s, k) for s, k, _ in cells}):
         base = cells.get((scene, k, "uniform"), [])
-        means = {
-            m: float(np.mean([r["psnr"] for r in cells[(scene, k, m)]]))
-            for m in names
-            if (scene, k, m) in cells
-        }
-        best = max(means.values()) if means else None
-        row = []
+        texts: dict[str, str] = {}
+        scores: dict[str, float] = {}
         for m in names:
-            if m not in means:
-                row.append("–")
+            if (scene, k, m) not in cells:
                 continue
+            mean = float(np.mean([r["psnr"] for r in cells[(scene, k, m)]]))
             if m == "uniform" or not base:
-                text = f"{means[m]:.2f}"
+                texts[m], scores[m] = f"{mean:.2f}", (0.0 if base else mean)
             else:
                 value, mark = delta(cells[(scene, k, m)], base)
-                text = f"{value:+.2f}{mark}"
-            row.append(f"**{text}**" if means[m] == best and len(means) > 1 else text)
+                texts[m], scores[m] = f"{value:+.2f}{mark}", value
+        best = max(scores.values()) if scores else None
+        row = []
+        for m in names:
+            if m not in texts:
+                row.append("–")
+            elif scores[m] == best and len(scores) > 1:
+                row.append(f"**{texts[m]}**")
+            else:
+                row.append(texts[m])
         lines.append(f"| {_label(scene, rename)} | {k} | " + " | ".join(row) + " |")
     return "\n".join(lines)
 

@@ -99,3 +99,15 @@ def test_matrix_rows_columns_and_best(dense_table):
     assert out[0] == "| scene | k | uniform | m | n |"
     assert out[2] == "| scene | 20 | 20.50 | **+2.00** | -1.00 |"
     assert out[3] == "| scene@blur | 20 | 18.00 | – | – |"  # alone in its row: not bold
+
+
+def test_matrix_ranks_each_method_against_uniform_on_its_own_build(dense_table):
+    # m ran on build b, whose uniform is 5 dB higher: its raw PSNR is the row's highest, but
+    # it is 1 dB below uniform there, while n is 1 dB above uniform on build a.
+    cells = {
+        ("s", 20, "uniform"): [run(20.0), run(25.0, model="b")],
+        ("s", 20, "m"): [run(24.0, model="b")],
+        ("s", 20, "n"): [run(21.0)],
+    }
+    out = dense_table.matrix(cells, {}, ["uniform", "m", "n"]).splitlines()
+    assert out[2] == "| s | 20 | 22.50 | -1.00 | **+1.00** |"
