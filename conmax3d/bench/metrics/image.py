@@ -64,14 +64,16 @@ def _gaussian_kernel(size: int, sigma: float) -> np.ndarray:
 
 def _filter_valid(x: np.ndarray, g: np.ndarray) -> np.ndarray:
     """Separable correlation of a ``(H, W, C)`` array, keeping only full windows."""
-    n = g.size
-    h, w = x.shape[0] - n + 1, x.shape[1] - n + 1
-    rows = g[0] * x[:h]
-    for i in range(1, n):
-        rows = rows + g[i] * x[i : i + h]
-    out = g[0] * rows[:, :w]
-    for j in range(1, n):
-        out = out + g[j] * rows[:, j : j + w]
+    rows = _correlate_first_axis(x, g)
+    return _correlate_first_axis(rows.swapaxes(0, 1), g).swapaxes(0, 1)
+
+
+def _correlate_first_axis(x: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """Correlation of ``x`` with ``g`` along axis 0, full windows only."""
+    n = x.shape[0] - g.size + 1
+    out = g[0] * x[:n]
+    for i in range(1, g.size):
+        out = out + g[i] * x[i : i + n]
     return out
 
 
