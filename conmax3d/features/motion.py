@@ -157,8 +157,18 @@ def pair_motion(a: np.ndarray, b: np.ndarray, grid: int = 3) -> float:
     return float(np.median(np.hypot(local[:, 0], local[:, 1]))) / float(max(t.shape[1:]))
 
 
+#: Frames before the predecessor that :func:`keyframe_motion` compares a frame with for a
+#: revisit (a held stretch of a few frames cycled through is well inside it).
+REVISIT_WINDOW = 16
+
+
 def keyframe_motion(
-    thumbs: np.ndarray | list[np.ndarray], *, reset: float = 0.05, grid: int = 3
+    thumbs: np.ndarray | list[np.ndarray],
+    *,
+    reset: float = 0.05,
+    grid: int = 3,
+    revisit: float = 0.0,
+    window: int = REVISIT_WINDOW,
 ) -> np.ndarray:
     """``(N,)`` motion coordinate measured as displacement from a moving reference frame.
 
@@ -169,23 +179,66 @@ def keyframe_motion(
     within ``reset`` of the reference and add at most that much, where a running sum of
     steps (:func:`cumulative_motion`) adds every back-and-forth step.
 
+    With ``revisit > 0`` a frame that repeats one of the ``window`` frames before its
+    predecessor (the most similar of them in appearance, if it is more similar than the
+    reference, and within ``revisit * reset`` of it) is a revisit: it keeps the coordinate
+    where it is and leaves the reference alone. Without that, a held stretch whose frames
+    lie more than ``reset`` apart (photos taken a few degrees apart, cycled through) moves
+    the reference on every cycle and adds up like a running sum.
+
     Args:
         thumbs: ``(N, h, w)`` grey thumbnails in capture order.
         reset: Displacement (thumbnail long sides) after which the reference moves on.
         grid: Cells per side of the local estimate.
+        revisit: A revisit is within this fraction of ``reset`` of an earlier frame
+            (0: no revisits).
+        window: How many frames before the predecessor a revisit may repeat.
 
     Returns:
         The non-decreasing coordinate, 0 at the first frame.
     """
     t = _as_thumbs(thumbs)
     m = np.zeros(len(t))
+    look = _appearance(t) if revisit > 0 else None
     ref, base = 0, 0.0
     for i in range(1, len(t)):
+        if look is not None:
+            j = _revisited(t, look, i, ref, window, revisit * reset, grid)
+            if j is not None:
+                m[i] = m[i - 1]
+                continue
         d = pair_motion(t[ref], t[i], grid)
         m[i] = max(m[i - 1], base + d)
         if d >= reset:
             ref, base = i, m[i]
     return m
+
+
+def _revisited(
+    t: np.ndarray, look: np.ndarray, i: int, ref: int, window: int, within: float, grid: int
+) -> int | None:
+    """The earlier frame that frame ``i`` repeats, or None (:func:`keyframe_motion`)."""
+    lo = max(0, i - 1 - window)
+    if i - 1 <= lo:
+        return None
+    sims = look[lo : i - 1] @ look[i]
+    j = lo + int(np.argmax(sims))
+    # One displacement per frame at most: the candidate is the most similar frame, and
+    # only if it looks more like frame i than the reference does.
+    if j == ref or sims[j - lo] <= float(look[ref] @ look[i]):
+        return None
+    return j if pair_motion(t[j], t[i], grid) < within else None
+
+
+def _appearance(t: np.ndarray, cell: int = 8) -> np.ndarray:
+    """``(N, D)`` zero-mean, unit-norm block means (``cell`` pixels) of grey thumbnails:
+    their dot product ranks which earlier frame a frame looks most like."""
+    n, h, w = t.shape
+    c = max(1, min(cell, h, w))
+    small = t[:, : h // c * c, : w // c * c].reshape(n, h // c, c, w // c, c).mean(axis=(2, 4))
+    flat = small.reshape(n, -1)
+    flat = flat - flat.mean(axis=1, keepdims=True)
+    return flat / np.maximum(np.linalg.norm(flat, axis=1, keepdims=True), 1e-12)
 
 
 def _as_thumbs(thumbs: np.ndarray | list[np.ndarray]) -> np.ndarray:

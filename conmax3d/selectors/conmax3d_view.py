@@ -69,6 +69,12 @@ ORDER_RATIO = 0.8
 #: Frames whose viewpoint neighbours set the reference for relative quality.
 QUALITY_NEIGHBOURS = 9
 
+#: A frame within this fraction of the keyframe reset of a recent frame repeats it
+#: (:func:`conmax3d.features.motion.keyframe_motion`): 0.005 thumbnail long sides, under a
+#: pixel of the 128-pixel thumbnail. A re-encoded noisy copy of a frame is about 1e-4 from
+#: it; bonsai's closest consecutive photos 0.007 (docs/benchmarks.md, "Revisits").
+REVISIT = 0.1
+
 #: Version of the cached motion coordinate (bump when the motion estimate changes).
 MOTION_VERSION = 1
 
@@ -139,6 +145,11 @@ class ConMax3DView(ConMax3D):
             coordinate (:func:`conmax3d.coverage.viewpoint.blend_with_index`; 0: the image
             motion alone, 1: the count of frames that moved, which is even spacing in
             capture order with pauses left out).
+        revisit: With ``motion = "keyframe"``, a frame within this fraction of the
+            keyframe reset of one of the 16 frames before its predecessor repeats that
+            frame and adds no motion (:func:`conmax3d.features.motion.keyframe_motion`;
+            0: off). A held stretch of photos a few degrees apart, cycled through, then
+            adds nothing either; before, it added about one step per frame.
     """
 
     view: float = 1.0
@@ -151,6 +162,7 @@ class ConMax3DView(ConMax3D):
     motion: str = "keyframe"
     index_share: float = 0.0
     core: float = 1.0
+    revisit: float = REVISIT
     name: str = field(default="conmax3d", init=False)
 
     def __post_init__(self) -> None:
@@ -164,6 +176,7 @@ class ConMax3DView(ConMax3D):
         check_choice("motion", self.motion, MOTIONS)
         check_float("index_share", self.index_share, low=0.0, high=1.0)
         check_float("core", self.core, low=0.0, high=1.0, low_open=True)
+        check_float("revisit", self.revisit, low=0.0, high=1.0)
 
     def concept_min_cluster_size(self, n_frames: int) -> int | None:
         if self.min_cluster_size is not None:
@@ -189,6 +202,7 @@ class ConMax3DView(ConMax3D):
         key = {
             "v": MOTION_VERSION,
             "motion": self.motion,
+            "revisit": self.revisit,
             "size": list(frames.size),
             "thumb_side": self.thumb_side,
             "frames": pool_digest(frames, pool),
@@ -201,7 +215,7 @@ class ConMax3DView(ConMax3D):
                 ctx.cache,
                 "view_motion",
                 key,
-                lambda: {"coordinate": motion_coordinate(thumbs, self.motion)},
+                lambda: {"coordinate": motion_coordinate(thumbs, self.motion, self.revisit)},
             )["coordinate"]
 
         geo = viewpoint_geometry(
@@ -319,10 +333,14 @@ class ViewGeometry:
         return self.dist[0]
 
 
-def motion_coordinate(thumbs: np.ndarray, motion: str = "keyframe") -> np.ndarray:
-    """``(n,)`` motion coordinate of grey thumbnails in capture order (``motion``: see
-    :class:`ConMax3DView`)."""
-    return keyframe_motion(thumbs) if motion == "keyframe" else step_motion(thumbs).cumulative
+def motion_coordinate(
+    thumbs: np.ndarray, motion: str = "keyframe", revisit: float = REVISIT
+) -> np.ndarray:
+    """``(n,)`` motion coordinate of grey thumbnails in capture order (``motion`` and
+    ``revisit``: see :class:`ConMax3DView`)."""
+    if motion == "keyframe":
+        return keyframe_motion(thumbs, revisit=revisit)
+    return step_motion(thumbs).cumulative
 
 
 def viewpoint_geometry(

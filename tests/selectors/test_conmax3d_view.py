@@ -116,6 +116,41 @@ def test_view_weight_zero_is_concepts_with_the_cap(synthetic_scene, tmp_path):
     assert a.indices == b.indices
 
 
+def test_a_cycled_stretch_adds_no_motion_weight_or_segment_with_revisits():
+    # Three frames 2 px apart (a stretch spanning 4 px of 48, past the keyframe reset)
+    # cycled through six times after frame 14, as the bench's pause variant does.
+    from conmax3d.selectors.conmax3d_view import motion_coordinate
+    from conmax3d.selectors.motion import motion_segments
+
+    t = _walk(30)
+    cycled = np.concatenate([t[:15], np.tile(t[12:15], (6, 1, 1)), t[15:]])
+    copies = slice(15, 33)
+    geo = viewpoint_geometry(cycled, order="capture", duplicate=0.25)
+    plain = viewpoint_geometry(
+        cycled,
+        order="capture",
+        duplicate=0.25,
+        coordinate_of=lambda th: motion_coordinate(th, "keyframe", revisit=0.0),
+    )
+    assert geo.coordinate is not None and plain.coordinate is not None
+    clean = viewpoint_geometry(t, order="capture", duplicate=0.25).coordinate
+    assert clean is not None
+    # with revisits the copies add nothing: the extent is the clean walk's
+    assert geo.coordinate[-1] == pytest.approx(clean[-1], rel=0.02)
+    assert plain.coordinate[-1] > 1.3 * clean[-1]
+    # all the copies together weigh half a step (the last one's way on to frame 15)
+    step = np.median(geo.weights)
+    assert geo.weights[copies].sum() <= 0.55 * step
+    assert plain.weights[copies].sum() > 5 * step
+    # the copies share the segment of the frames they repeat, so they cost no extra pick
+    seg_of = np.empty(len(cycled), int)
+    for g, seg in enumerate(motion_segments(geo.from_first(), 6)):
+        seg_of[seg] = g
+    assert len(np.unique(seg_of[12:33])) <= 2
+    with pytest.raises(UsageError, match="revisit"):
+        ConMax3DView(revisit=-0.1)
+
+
 def test_bad_parameters_are_one_line_errors():
     with pytest.raises(UsageError, match="order"):
         ConMax3DView(order="sideways")

@@ -103,6 +103,46 @@ def test_keyframe_motion_does_not_add_up_a_cycling_pause() -> None:
     assert keyframe_motion(thumbs[:1]) == pytest.approx([0.0])
 
 
+def test_keyframe_revisits_keep_a_cycled_stretch_of_far_apart_photos_flat() -> None:
+    # Photos 4 px apart on a 128 px thumbnail (0.031 < reset 0.05, near bonsai's median
+    # step), a stretch of three held and cycled through 8 times: the return to its first
+    # frame jumps 8 px, past the reset, so the plain keyframe coordinate moves its
+    # reference and adds every cycle; with revisits (each copy repeats the frame three
+    # before it, within a pixel) it adds nothing, and the pan after the stretch counts.
+    tex = texture(6)
+    rng = np.random.default_rng(0)
+    shifts = [0, 4, 8] + [0, 4, 8] * 8 + [12, 16]
+    thumbs = np.stack([view(tex, 0, s) for s in shifts])
+    thumbs[3:-2] += rng.normal(0.0, 0.002, thumbs[3:-2].shape)  # the copies' sensor noise
+    plain = keyframe_motion(thumbs, reset=0.05) * 128
+    flat = keyframe_motion(thumbs, reset=0.05, revisit=0.1) * 128
+    assert plain[-1] > 16 + 8 * 8  # every cycle counted as motion
+    assert flat[-1] == pytest.approx(16.0, abs=1.0)
+    # every copy holds the coordinate, but for the noise of a copy of the reference itself
+    assert flat[3:-2] == pytest.approx(np.full(len(shifts) - 5, flat[2]), abs=0.5)
+    assert np.all(np.diff(flat) >= 0)
+
+
+def test_keyframe_revisits_change_nothing_on_a_steady_pan() -> None:
+    # No frame repeats an earlier one, so the coordinate is the plain one, value for value.
+    tex = texture(7)
+    thumbs = np.stack([view(tex, 0, 3.0 * i) for i in range(30)])
+    plain = keyframe_motion(thumbs, reset=0.05)
+    assert keyframe_motion(thumbs, reset=0.05, revisit=0.1) == pytest.approx(plain, abs=0)
+
+
+def test_keyframe_revisits_look_back_only_within_the_window() -> None:
+    # The camera goes back to frames 4-6 positions before: a window of 2 cannot see them
+    # (and counts the way back as motion), 16 can.
+    tex = texture(8)
+    shifts = [0, 4, 8, 12, 16, 20, 24] + [8, 12, 16] * 2 + [28]
+    thumbs = np.stack([view(tex, 0, s) for s in shifts])
+    wide = keyframe_motion(thumbs, reset=0.05, revisit=0.1, window=16) * 128
+    narrow = keyframe_motion(thumbs, reset=0.05, revisit=0.1, window=2) * 128
+    assert wide[-1] == pytest.approx(28.0, abs=1.0)
+    assert narrow[-1] > wide[-1] + 8
+
+
 def test_cumulative_and_frame_vectors_exact() -> None:
     assert cumulative_motion(np.array([1.0, 0.0, 2.5])) == pytest.approx([0, 1, 1, 3.5])
     m = ImageMotion(np.array([[1.0, 0.0], [3.0, 2.0]]), np.array([1.0, np.hypot(3, 2)]))
