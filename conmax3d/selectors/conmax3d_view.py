@@ -26,7 +26,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
@@ -164,6 +164,10 @@ class ConMax3DView(ConMax3D):
     core: float = 1.0
     revisit: float = REVISIT
     name: str = field(default="conmax3d", init=False)
+
+    #: Parameters whose default changed the picks when they were added, with the value that
+    #: keeps the picks of before (bench records made without the parameter were made so).
+    BEFORE_ADDED: ClassVar[dict[str, Any]] = {"revisit": 0.0}
 
     def __post_init__(self) -> None:
         super().__post_init__()

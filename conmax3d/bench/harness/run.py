@@ -157,8 +157,12 @@ def _comparable(settings: Any) -> Any:
 
 def _without_new_defaults(settings: dict[str, Any], old: Any) -> dict[str, Any]:
     """``settings`` without the selector parameters that ``old`` does not record and that
-    hold their class's default: a parameter added later, whose default keeps the selector
-    as it was, does not make every recorded run of it run again."""
+    hold the value that keeps the selector as it was: a parameter added later does not make
+    every recorded run of it run again.
+
+    That value is the class's default, unless the class names another in its
+    ``BEFORE_ADDED`` mapping (a parameter whose default changed the selector when it was
+    added: a record without it was made with that value, not with the default)."""
     try:
         new_sel, old_sel = settings["selector"], old["selector"]
         if new_sel["class"] != old_sel["class"]:
@@ -172,6 +176,7 @@ def _without_new_defaults(settings: dict[str, Any], old: Any) -> dict[str, Any]:
         }
     except (KeyError, TypeError, AttributeError, ImportError, ValueError):
         return settings
+    defaults.update(getattr(cls, "BEFORE_ADDED", {}))
     params = dict(new_sel["params"])
     for key in set(params) - set(old_sel["params"]):
         if key in defaults and json.dumps(jsonable(defaults[key])) == json.dumps(params[key]):

@@ -397,6 +397,22 @@ def test_a_parameter_added_with_its_old_behaviour_as_default_keeps_the_runs(
     assert not _is_done(run, {"selector": selector_identity("conmax3d", {"view": 2.0})})
 
 
+def test_a_parameter_whose_default_changed_the_picks_redoes_the_runs(tmp_path: Path) -> None:
+    # revisit (added with default 0.1) changes the default's picks on a cycled pause: a
+    # record made without it was made with revisit = 0, so it is done only for that value.
+    from conmax3d.bench.harness.run import _is_done, selector_identity
+
+    now = selector_identity("conmax3d", None)
+    assert now["params"]["revisit"] == 0.1
+    before = {**now, "params": {k: v for k, v in now["params"].items() if k != "revisit"}}
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "metrics.json").write_text("{}")
+    (run / "config.json").write_text(json.dumps({"settings": {"selector": before}}))
+    assert not _is_done(run, {"selector": now})
+    assert _is_done(run, {"selector": selector_identity("conmax3d", {"revisit": 0.0})})
+
+
 @dataclass
 class SlowMeanBackend(MeanImageBackend):
     """The mean-image backend that holds each training for a moment and notes when it ran
