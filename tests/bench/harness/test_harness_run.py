@@ -379,6 +379,17 @@ def test_a_run_is_resumed_from_another_checkout_of_the_same_pins(tmp_path: Path)
     assert not _is_done(run, {**settings("/b/benchmarks/sfm"), "long_side": 504})
 
 
+def _run_recorded_without(tmp_path: Path, selector: dict[str, Any], param: str) -> Path:
+    """A finished run folder whose record has ``selector`` without ``param`` (a record made
+    before the parameter existed)."""
+    before = {**selector, "params": {k: v for k, v in selector["params"].items() if k != param}}
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "metrics.json").write_text("{}")
+    (run / "config.json").write_text(json.dumps({"settings": {"selector": before}}))
+    return run
+
+
 def test_a_parameter_added_with_its_old_behaviour_as_default_keeps_the_runs(
     tmp_path: Path,
 ) -> None:
@@ -386,11 +397,7 @@ def test_a_parameter_added_with_its_old_behaviour_as_default_keeps_the_runs(
 
     now = selector_identity("conmax3d", None)
     assert now["params"]["core"] == 1.0
-    before = {**now, "params": {k: v for k, v in now["params"].items() if k != "core"}}
-    run = tmp_path / "run"
-    run.mkdir()
-    (run / "metrics.json").write_text("{}")
-    (run / "config.json").write_text(json.dumps({"settings": {"selector": before}}))
+    run = _run_recorded_without(tmp_path, now, "core")
     assert _is_done(run, {"selector": now})
     # Not when the new parameter is set to something else, or an old one changed.
     assert not _is_done(run, {"selector": selector_identity("conmax3d", {"core": 0.5})})
@@ -404,11 +411,7 @@ def test_a_parameter_whose_default_changed_the_picks_redoes_the_runs(tmp_path: P
 
     now = selector_identity("conmax3d", None)
     assert now["params"]["revisit"] == 0.1
-    before = {**now, "params": {k: v for k, v in now["params"].items() if k != "revisit"}}
-    run = tmp_path / "run"
-    run.mkdir()
-    (run / "metrics.json").write_text("{}")
-    (run / "config.json").write_text(json.dumps({"settings": {"selector": before}}))
+    run = _run_recorded_without(tmp_path, now, "revisit")
     assert not _is_done(run, {"selector": now})
     assert _is_done(run, {"selector": selector_identity("conmax3d", {"revisit": 0.0})})
 
