@@ -21,6 +21,7 @@ run greedily. Two properties make it a budget guide where the concept curve is n
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -28,6 +29,11 @@ import numpy as np
 #: Chosen on Beer.mp4 (docs/benchmarks.md, "-k auto and the budget advice"): 95% view
 #: coverage then needs about the k that reconstructions of such a clip use (20-40).
 VIEW_SIMILARITY = 0.6
+
+#: ``-k auto`` defaults: the coverage target and the bounds of k.
+AUTO_COVERAGE = 0.95
+AUTO_K_MIN = 3
+AUTO_K_MAX = 60
 
 
 def view_curve(
@@ -79,3 +85,43 @@ def smallest_k(curve: Sequence[float], target: float, k_min: int, k_max: int) ->
     if hit.size == 0:
         return k_max, False
     return min(max(int(hit[0]) + 1, k_min), k_max), True
+
+
+@dataclass(frozen=True)
+class AutoK:
+    """What the ``-k auto`` rule chose on one coverage curve.
+
+    Attributes:
+        k: The chosen k.
+        reached: False when no k up to ``k_max`` reaches the target (``k`` is then ``k_max``).
+        rule: The rule in words, for selection.json, the summary and the report.
+    """
+
+    k: int
+    reached: bool
+    rule: str
+
+
+def auto_k(
+    curve: Sequence[float],
+    *,
+    name: str = "view",
+    target: float = AUTO_COVERAGE,
+    k_min: int = AUTO_K_MIN,
+    k_max: int = AUTO_K_MAX,
+) -> AutoK:
+    """The ``-k auto`` rule: the smallest k whose ``name`` coverage reaches ``target``.
+
+    The selection (:func:`conmax3d.pipeline.select`) and the report's budget advice both
+    call this, so the report never recommends a k that ``-k auto`` would not choose.
+
+    Args:
+        curve: Covered fraction after 1, 2, ... picks.
+        name: Which coverage the curve measures ("view", or "objective" for a selector
+            without a view curve), for the rule's words.
+        target: Coverage to reach.
+        k_min, k_max: Bounds of k; ``k_max`` at most the pool size.
+    """
+    k, reached = smallest_k(curve, target, k_min, k_max)
+    rule = f"smallest k whose {name} coverage reaches {target:g}, within [{k_min}, {k_max}]"
+    return AutoK(k, reached, rule)

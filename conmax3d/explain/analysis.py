@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from conmax3d.coverage.coverage import concept_elements, concept_masks, element_count
+from conmax3d.coverage.views import AUTO_K_MAX, AUTO_K_MIN, AutoK, auto_k
 from conmax3d.explain.rundata import RunData
 
 #: Colour of outlier masks in every figure.
@@ -105,32 +106,46 @@ class BudgetAdvice:
 
 
 def budget_advice(
-    curve: CurveLike, k: int, *, n_filled: int = 0, quantity: str = "concept-pixels"
+    curve: CurveLike,
+    k: int,
+    *,
+    n_filled: int = 0,
+    quantity: str = "concept-pixels",
+    auto: AutoK | None = None,
 ) -> BudgetAdvice:
     """Judge whether the budget ``k`` is too small, about right, or more than coverage needs.
+
+    The k the text recommends is always the one ``-k auto`` chooses on the same curve
+    (:func:`conmax3d.coverage.views.auto_k`), so the report and ``-k auto`` never disagree.
 
     Args:
         curve: Covered fraction after 1, 2, ... greedy picks over the pool.
         k: Number of frames selected.
         n_filled: Picks made by the fill rule (nothing left to gain).
         quantity: What the curve counts, for the text.
+        auto: What ``-k auto`` chooses on ``curve`` (its defaults, or the run's own
+            settings); None: the rule with its defaults, bounded by the curve's length.
     """
     arr = np.asarray(curve, dtype=np.float64)
     levels = {lv: k_for_level(arr, lv) for lv in LEVELS}
     cov = float(full_curve(arr, k)[-1]) if k > 0 and arr.size else 0.0
     k90, k95, k99 = (levels[lv] for lv in LEVELS)
+    if auto is None:
+        top = max(int(arr.size), 1)
+        auto = auto_k(arr, k_min=min(AUTO_K_MIN, top), k_max=min(AUTO_K_MAX, top))
+    suggest = f" -k auto chooses k = {auto.k} ({auto.rule})."
 
     def need(lv: float) -> str:
         kk = levels[lv]
         return f"k = {kk}" if kk is not None else "more frames than the pool has"
 
-    span = f"k = {k95} to {k99}" if k95 != k99 else f"k = {k99}"
     if cov < LEVELS[0]:
         verdict = "small"
         text = (
             f"The budget looks too small: the {k} selected frames cover {cov:.1%} of the "
             f"{quantity} that all frames together cover. Reaching 90% needs {need(0.90)}, "
             f"95% needs {need(0.95)}. Parts of the scene may be seen by no selected frame."
+            + suggest
         )
     elif k99 is not None and k > k99:
         verdict = "wasteful"
@@ -138,14 +153,14 @@ def budget_advice(
             f"The budget is larger than coverage needs: 99% of the {quantity} are already "
             f"covered at k = {k99} (95% at k = {k95}), so the last {k - k99} frames add "
             f"under 1%. Extra views can still help a reconstruction (more overlap between "
-            f"views), but if frames are costly, {span} is enough for coverage."
+            f"views)." + suggest
         )
     else:
         verdict = "good"
         text = (
             f"The budget is reasonable: the {k} frames cover {cov:.1%} of the {quantity} "
             f"(90% at k = {k90}, 95% at {need(0.95)}, 99% at {need(0.99)}); each further "
-            f"frame adds less than the ones before it."
+            f"frame adds less than the ones before it." + suggest
         )
     if n_filled:
         text += (

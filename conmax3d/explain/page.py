@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from conmax3d.coverage.views import AUTO_K_MAX, AUTO_K_MIN, AutoK, auto_k
 from conmax3d.explain import analysis as an
 from conmax3d.explain import figures as fg
 from conmax3d.explain.htmlparts import CSS, FIG_DIR, chip, esc, kv, num, short
@@ -156,10 +157,12 @@ class Page:
         ylabel = f"covered {quantity} (fraction of {of})"
         n_filled = sum(bool(p.get("filled")) for p in run.picks)
         view = run.view_curve
+        auto = run.selection.get("k_auto")
+        rule = _auto_rule(view if view is not None else curve, view is not None, n, auto)
         if view is not None:
             # The concept curve collapses with the concepts (two concepts: 99% at k = 2),
             # so the verdict reads the view coverage, which does not depend on them.
-            adv = an.budget_advice(view, k, n_filled=n_filled, quantity=an.VIEW_QUANTITY)
+            adv = an.budget_advice(view, k, n_filled=n_filled, quantity=an.VIEW_QUANTITY, auto=rule)
             k99 = an.k_for_level(curve, 0.99)
             adv_text = adv.text + (
                 f" (The {quantity} curve below reaches 99% at k = {k99}: it saturates as soon "
@@ -168,11 +171,8 @@ class Page:
                 else ""
             )
         else:
-            adv = an.budget_advice(curve, k, n_filled=n_filled, quantity=quantity)
+            adv = an.budget_advice(curve, k, n_filled=n_filled, quantity=quantity, auto=rule)
             adv_text = adv.text
-        auto = run.selection.get("k_auto")
-        if auto:
-            adv_text = f"k = {auto['k']} was chosen by -k auto: {auto['rule']}. " + adv_text
         # With several terms the picks follow their sum, so this curve is not the steepest.
         how, label = (
             (
@@ -337,3 +337,23 @@ class Page:
             + "<footer>Made from selection.json and artifacts/ of this run folder; nothing was "
             "recomputed. Figures are in report/.</footer></main></body></html>\n"
         )
+
+
+def _auto_rule(curve: np.ndarray, is_view: bool, n_pool: int, k_auto: dict | None) -> AutoK:
+    """What ``-k auto`` chooses on ``curve``: with the run's own settings when it chose k,
+    else with the rule's defaults within the pool."""
+    if k_auto:
+        return auto_k(
+            curve,
+            name=str(k_auto.get("curve", "view")),
+            target=float(k_auto["target"]),
+            k_min=int(k_auto["k_min"]),
+            k_max=int(k_auto["k_max"]),
+        )
+    top = max(n_pool, 1)
+    return auto_k(
+        curve,
+        name="view" if is_view else "objective",
+        k_min=min(AUTO_K_MIN, top),
+        k_max=min(AUTO_K_MAX, top),
+    )

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from conmax3d.cache import Cache, default_cache_dir
+from conmax3d.coverage.views import AUTO_COVERAGE, AUTO_K_MAX, AUTO_K_MIN
 from conmax3d.errors import InputError, UsageError, check_choice, check_float, check_int
 from conmax3d.outputs.selection import Selection
 from conmax3d.outputs.write import export_formats
@@ -26,11 +27,6 @@ DEFAULT_VIDEO_FRAMES = 300
 
 #: The selector that runs when none is named (CLI, library, `conmax3d list`).
 DEFAULT_METHOD = "conmax3d"
-
-#: ``-k auto`` defaults: the view-coverage target and the bounds of k.
-AUTO_COVERAGE = 0.95
-AUTO_K_MIN = 3
-AUTO_K_MAX = 60
 
 
 def select(
@@ -212,7 +208,7 @@ def _auto_k(
     k_max: int,
 ) -> tuple[SelectionResult, dict[str, Any]]:
     """The ``k="auto"`` rule on a selection made with ``k_max``; reselects with the k chosen."""
-    from conmax3d.coverage.views import smallest_k
+    from conmax3d.coverage.views import auto_k
 
     curve, name = result.view_curve, "view"
     if not curve:
@@ -222,11 +218,12 @@ def _auto_k(
             f"-k auto needs a selector with a coverage curve (conmax3d, pcm); "
             f"{result.method} has none: give a number"
         )
-    k, reached = smallest_k(curve, coverage, k_min, k_max)
+    rule = auto_k(curve, name=name, target=coverage, k_min=k_min, k_max=k_max)
+    k, reached = rule.k, rule.reached
     if k != len(result.picks):
         result = selector.select(frames, k, ctx)  # cached features: only the greedy reruns
     info = {
-        "rule": f"smallest k whose {name} coverage reaches {coverage:g}, within [{k_min}, {k_max}]",
+        "rule": rule.rule,
         "curve": name,
         "target": coverage,
         "k_min": k_min,

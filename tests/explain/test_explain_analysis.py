@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from conmax3d.coverage.views import auto_k
 from conmax3d.explain import analysis as an
 from conmax3d.explain.rundata import load_run
 
@@ -102,3 +103,16 @@ def test_concept_colours_distinct():
     cols = {an.rgb_hex(an.concept_rgb(c)) for c in range(60)}
     assert len(cols) == 60
     assert an.rgb_hex(an.concept_rgb(-1)) not in cols
+
+
+@pytest.mark.parametrize("k", [1, 3, 5])
+def test_budget_advice_recommends_what_k_auto_chooses(k):
+    curve = [0.6, 0.85, 0.96, 0.995, 1.0]
+    assert auto_k(curve, k_max=5).k == 3
+    assert "-k auto chooses k = 3 (smallest k whose view coverage reaches 0.95" in (
+        an.budget_advice(curve, k).text
+    )
+    # The run's own -k auto settings, when it used them.
+    own = auto_k(curve, target=0.99, k_min=2, k_max=5)
+    assert own.k == 4
+    assert "-k auto chooses k = 4 " in an.budget_advice(curve, k, auto=own).text

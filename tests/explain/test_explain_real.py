@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import html
 import json
+import re
 import shutil
 import subprocess
 from pathlib import Path
@@ -87,13 +89,70 @@ def test_fern_report(fern_run, check_page):
     assert size < 5e6
 
 
-@pytest.mark.slow
-def test_screenshot(fern_run, tmp_path):
+def _browser() -> str:
     browser = next(
         (b for b in ("chromium", "chromium-browser", "google-chrome") if shutil.which(b)), None
     )
     if browser is None:
-        pytest.skip("chromium not installed (apt-get install -y chromium)")
+        pytest.skip("chromium not installed (apt-get install -y chromium; .ci/run installs it)")
+    return browser
+
+
+# Appended to a copy of the report (the report itself carries no script): once the page has
+# loaded, it lists every image that did not decode.
+_RENDER_CHECK = """<script>
+window.addEventListener('load', () => {
+  const bad = [];
+  for (const im of document.images) {
+    if (!im.complete || im.naturalWidth === 0) bad.push(im.getAttribute('src'));
+  }
+  const pre = document.createElement('pre');
+  pre.id = 'render-check';
+  pre.textContent = JSON.stringify({n: document.images.length, bad: bad});
+  document.body.appendChild(pre);
+});
+</script>"""
+
+
+def _rendered_images(browser: str, report: Path, tmp_path: Path) -> dict:
+    """``{"n": images on the page, "bad": sources that did not render}`` in real Chromium."""
+    page = report.with_name("render_check.html")
+    page.write_text(report.read_text().replace("</body>", _RENDER_CHECK + "</body>"))
+    try:
+        dom = subprocess.run(
+            [browser, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+             "--no-first-run", "--disable-background-networking", "--disable-component-update",
+             "--disable-sync", f"--user-data-dir={tmp_path / 'profile'}",
+             "--virtual-time-budget=10000", "--dump-dom", page.as_uri()],
+            check=True, timeout=120, capture_output=True, text=True,
+        ).stdout  # fmt: skip
+    finally:
+        page.unlink()
+    found = re.search(r'<pre id="render-check">([^<]*)</pre>', dom)
+    assert found, "the page did not finish loading in chromium"
+    return json.loads(html.unescape(found.group(1)))
+
+
+def test_every_figure_renders(fern_run, tmp_path):
+    browser = _browser()
+    out = write_report(fern_run, explain=["image000.png"])
+    result = _rendered_images(browser, out, tmp_path)
+    n_figures = out.read_text().count("<img ")
+    assert result["n"] == n_figures and n_figures >= 10, result
+    assert result["bad"] == [], f"figures that did not render: {result['bad']}"
+    # The check itself sees a broken figure.
+    broken = fern_run / "report" / "coverage.svg"
+    kept = broken.read_bytes()
+    broken.write_text("<svg")
+    try:
+        assert _rendered_images(browser, out, tmp_path)["bad"] == ["report/coverage.svg"]
+    finally:
+        broken.write_bytes(kept)
+
+
+@pytest.mark.slow
+def test_screenshot(fern_run, tmp_path):
+    _browser()
     from PIL import Image
 
     write_report(fern_run)

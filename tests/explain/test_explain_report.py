@@ -202,3 +202,17 @@ def test_each_pick_is_decoded_once_per_report(conmax_run, monkeypatch):
     monkeypatch.setattr(fg, "read_image", counting)
     write_report(conmax_run)
     assert decoded and len(decoded) == len(set(decoded))  # no frame decoded twice
+
+
+def test_budget_advice_follows_k_auto(tmp_path, synthetic_run):
+    """The k the report recommends is the one ``-k auto`` chooses on the run's curve."""
+    from conmax3d.coverage.views import auto_k
+    from conmax3d.explain.rundata import load_run
+
+    run_dir = synthetic_run(tmp_path / "r", n_frames=12, k=8)
+    run = load_run(run_dir)
+    curve = run.view_curve if run.view_curve is not None else run.curve
+    expected = auto_k(curve, k_max=run.pool_size).k
+    html = write_report(run_dir).read_text()
+    verdict = html.split("id='verdict'", 1)[1].split("</div>", 1)[0]
+    assert f"-k auto chooses k = {expected} (" in verdict
