@@ -70,7 +70,9 @@ def view_curve(
     return order, curve
 
 
-def smallest_k(curve: Sequence[float], target: float, k_min: int, k_max: int) -> tuple[int, bool]:
+def smallest_k(
+    curve: Sequence[float] | np.ndarray, target: float, k_min: int, k_max: int
+) -> tuple[int, bool]:
     """The smallest k whose ``curve`` value reaches ``target``, clipped to ``[k_min, k_max]``.
 
     The curve may stop early (at 1.0, once everything is covered); ``k_max`` is the caller's
@@ -103,7 +105,7 @@ class AutoK:
 
 
 def auto_k(
-    curve: Sequence[float],
+    curve: Sequence[float] | np.ndarray,
     *,
     name: str = "view",
     target: float = AUTO_COVERAGE,
