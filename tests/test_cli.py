@@ -121,9 +121,9 @@ def test_a_selector_warning_is_logged_once(tmp_path, capsys):
 
 
 def test_a_terminal_gets_one_bar_per_stage(capsys):
-    from conmax3d.cli import _Bars
+    from conmax3d.progress_bars import ProgressBars
 
-    bars = _Bars(enabled=True)
+    bars = ProgressBars(enabled=True)
     bars.lines = None  # what a terminal gets (pytest's stderr is not one)
     for done in range(4):
         bars("segment", done, 3)

@@ -28,6 +28,7 @@ CORE = {
     "errors",
     "progress",
     "progress_lines",
+    "progress_bars",
     "cache",
     "determinism",
     "registry",

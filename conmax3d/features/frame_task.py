@@ -24,6 +24,11 @@ from conmax3d.sources.base import FrameSet
 
 log = logging.getLogger(__name__)
 
+#: The timings of one frame's work (``measure`` only where the frame measures were stored
+#: too); each is that frame's seconds in its worker, so their sums over the frames are
+#: worker time, more than the wall time with several workers.
+FRAME_TIMINGS = ("decode", "segment", "embed", "measure")
+
 
 @dataclass
 class FrameShared:

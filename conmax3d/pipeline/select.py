@@ -224,7 +224,14 @@ def _auto_k(
         )
     k, reached = smallest_k(curve, coverage, k_min, k_max)
     if k != len(result.picks):
+        first = result.timings
         result = selector.select(frames, k, ctx)  # cached features: only the greedy reruns
+        # The rerun reads the features from the cache (its per-frame stages cost ~0): the
+        # time of a stage is that of both passes, so that the first one's work is not lost.
+        result.timings = {
+            name: first.get(name, 0.0) + result.timings.get(name, 0.0)
+            for name in {**first, **result.timings}
+        }
     info = {
         "rule": f"smallest k whose {name} coverage reaches {coverage:g}, within [{k_min}, {k_max}]",
         "curve": name,

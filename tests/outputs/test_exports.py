@@ -199,5 +199,5 @@ def test_linked_output_links_the_eval_frames_too(shared_data, tmp_path, tree_dig
     out = _random(fox, 4, tmp_path).save(tmp_path / "fox4", link=True)
     doc = json.loads((out / "transforms.json").read_text())
     for name in doc["train_filenames"] + doc["val_filenames"]:
-        assert (out / name).is_symlink() and (out / name).resolve().is_relative_to(fox)
+        assert (out / name).is_symlink() and (out / name).resolve().is_relative_to(fox.resolve())
     assert tree_digest(fox) == before

@@ -68,9 +68,9 @@ def test_backend_requirements_are_checked_first(tmp_path):
 
 
 def test_training_bar_counts_iterations(capsys):
-    from conmax3d.cli import _Bars
+    from conmax3d.progress_bars import ProgressBars
 
-    bars = _Bars(enabled=True)
+    bars = ProgressBars(enabled=True)
     bars.lines = None  # the tqdm bars a terminal gets (pytest's stderr is not one)
     bars("train", 0, 10)
     bars("scan", 0, 10)
