@@ -16,7 +16,7 @@ import pytest
 import conmax3d
 
 REPO = Path(__file__).resolve().parents[2]
-SCRIPT = REPO / "scripts" / "check_exports.py"
+SCRIPT = REPO / "conmax3d" / "outputs" / "check.py"
 
 
 @pytest.fixture(scope="module")
