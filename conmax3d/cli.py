@@ -15,6 +15,7 @@ from pathlib import Path
 
 from conmax3d._version import __version__
 from conmax3d.errors import ConMax3DError, UsageError
+from conmax3d.outputs import check
 from conmax3d.parallel.allocator import keep_freed_memory
 from conmax3d.parallel.options import add_executor_flags, executor_from_flags
 from conmax3d.pipeline.select import DEFAULT_METHOD
@@ -150,6 +151,19 @@ def cmd_bench(a: argparse.Namespace) -> int:
     return 0
 
 
+def _bench_table_parser() -> argparse.ArgumentParser:
+    from conmax3d.bench.harness import table
+
+    p = argparse.ArgumentParser(
+        prog="conmax3d bench table",
+        description="One markdown table of the finished benchmark runs in results folders.",
+    )
+    _add_global_flags(p)
+    table.add_arguments(p)
+    p.set_defaults(command="bench table", handler=table.run)
+    return p
+
+
 def _setup_logging(debug: bool) -> None:
     # The CLI owns the "conmax3d" logger's output; a new handler per call binds the current
     # sys.stderr (which tests capture).
@@ -165,6 +179,11 @@ def _setup_logging(debug: bool) -> None:
     logger.propagate = False
 
 
+def _add_global_flags(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--debug", action="store_true", help="show tracebacks and debug logs")
+    parser.add_argument("--quiet", "-q", action="store_true", help="no progress bars")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="conmax3d",
@@ -172,8 +191,7 @@ def build_parser() -> argparse.ArgumentParser:
         "reconstruction. `conmax3d COMMAND --help` for a command's options.",
     )
     parser.add_argument("--version", action="version", version=f"conmax3d {__version__}")
-    parser.add_argument("--debug", action="store_true", help="show tracebacks and debug logs")
-    parser.add_argument("--quiet", "-q", action="store_true", help="no progress bars")
+    _add_global_flags(parser)
     sub = parser.add_subparsers(dest="command", required=True)
     add_select_parser(sub)
     r = sub.add_parser("report", help="write report.html for an existing selection folder")
@@ -184,8 +202,14 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="FRAME",
         help="also explain this frame (name or index); repeatable",
     )
-    b = sub.add_parser("bench", help="run a reconstruction benchmark, or `bench summarize DIR`")
-    b.add_argument("config", help="config file (TOML/YAML), or `summarize`")
+    b = sub.add_parser(
+        "bench",
+        help="run a reconstruction benchmark, or `bench summarize DIR`, `bench table FOLDER...`",
+    )
+    b.add_argument(
+        "config",
+        help="config file (TOML/YAML), `summarize`, or `table` (`conmax3d bench table --help`)",
+    )
     b.add_argument("results", nargs="?", help="results folder (default bench_results)")
     b.add_argument("--overwrite", action="store_true", help="rerun finished runs")
     b.add_argument(
@@ -196,6 +220,13 @@ def build_parser() -> argparse.ArgumentParser:
     add_executor_flags(b)
     b.add_argument("--task-cpus", type=float, default=None, help="CPUs per training task")
     b.add_argument("--task-gpus", type=float, default=0.0, help="GPUs per training task")
+    c = sub.add_parser(
+        "check",
+        help="load output folders with the parsers that train from them",
+        description=check.__doc__.split("\n\n")[0] if check.__doc__ else None,
+    )
+    check.add_arguments(c)
+    c.set_defaults(handler=check.run)
     ls = sub.add_parser("list", help="list the registered components")
     ls.add_argument(
         "--params", metavar="METHOD", help="print METHOD's parameters with their defaults"
@@ -210,14 +241,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     glob = [x for x in args_list if x in ("--debug", "--quiet", "-q")]
     rest = [x for x in args_list if x not in ("--debug", "--quiet", "-q")]
     try:
-        a = parser.parse_args(glob + rest)
+        if rest[:2] == ["bench", "table"]:  # its own options: `bench` takes a config
+            a = _bench_table_parser().parse_args(glob + rest[2:])
+        else:
+            a = parser.parse_args(glob + rest)
     except SystemExit as exc:
         return int(exc.code or 0)
     _setup_logging(a.debug)
     keep_freed_memory()
     handlers = {"select": cmd_select, "report": cmd_report, "list": cmd_list, "bench": cmd_bench}
     try:
-        return handlers[a.command](a)
+        return (getattr(a, "handler", None) or handlers[a.command])(a)
     except UsageError as exc:
         if a.debug:
             raise

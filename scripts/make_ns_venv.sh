@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# Build the venv that holds nerfstudio 1.1.5, whose dataparsers scripts/check_exports.py
-# runs on exported folders (tests/outputs/test_real_parsers.py, via CONMAX3D_NS_PYTHON).
+# Build the venv that holds nerfstudio 1.1.5, whose dataparsers `conmax3d check`
+# runs on exported folders (--ns-python or CONMAX3D_NS_PYTHON; tests/outputs/test_real_parsers.py).
 #
 #   bash scripts/make_ns_venv.sh [VENV]      (default .venv-ns)
 #   export CONMAX3D_NS_PYTHON=$PWD/.venv-ns/bin/python

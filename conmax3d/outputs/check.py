@@ -1,6 +1,6 @@
 """Load conmax3d output folders with the real parsers that train from them.
 
-    python scripts/check_exports.py OUT_DIR [OUT_DIR ...]
+    conmax3d check OUT_DIR [OUT_DIR ...] [--ns-python PATH]
 
 For each folder, what it holds is loaded by:
 
@@ -9,38 +9,51 @@ For each folder, what it holds is loaded by:
   COLMAP input, also compared with what nerfstudio's own ``colmap_to_json`` (``ns-process-data``)
   writes from ``sparse/0``: the train frames' ``transform_matrix``, intrinsics and the
   ``sparse_pc.ply`` point count;
-* ``sparse/0``: pycolmap (the model, and that its images are the files of ``images/``) and
-  nerfstudio's ``colmap`` dataparser (train and val splits);
+* ``sparse/0``: pycolmap (the model, and that its images are the files of ``images/``),
+  the conventions of the original 3D Gaussian Splatting loader (below) and nerfstudio's
+  ``colmap`` dataparser (train and val splits);
 * ``poses_bounds.npy``: the LLFF convention (row ``r`` <-> ``r``-th sorted image of the
   folder the factor names), each row's pose against the input's camera as conmax3d reads it,
   and conmax3d's LLFF reader on the folder; an LLFF input's rows must equal its own, a COLMAP
   input that also has a ``poses_bounds.npy`` (LLFF's ``imgs2poses`` of its model) is
   compared with it.
 
-A parser that is not installed in this Python is reported as SKIP: nerfstudio lives in its
-own venv (scripts/make_ns_venv.sh), pycolmap and conmax3d in the project's. One line per
-check: ``OK|FAIL|SKIP <folder> <check>: <details>``; the exit status is 1 when one fails.
+The 3DGS check reads ``sparse/0`` as the reference implementation's ``readColmapSceneInfo``:
+each image opens as ``images/<basename of its name>`` at its camera's size, the Gaussians
+start from ``points3D.ply`` (or ``.bin``/``.txt``), and the cameras must be undistorted
+``PINHOLE``/``SIMPLE_PINHOLE``; a distorted model (an SfM run's ``SIMPLE_RADIAL``, which
+nerfstudio and gsplat read) is a ``NOTE``, not a failure: undistort the images first.
+
+nerfstudio lives in its own venv (scripts/make_ns_venv.sh), pycolmap and conmax3d in the
+project's: the nerfstudio checks run in the Python of ``--ns-python`` or
+``CONMAX3D_NS_PYTHON``, which runs this file as a script (importing nothing of conmax3d);
+without one, here if nerfstudio is installed. A check whose parser is missing is a SKIP.
+One line per check, ``OK|NOTE|FAIL|SKIP <folder> <check>: <details>``, then which checkers
+ran and which were skipped, and why; the exit status is 1 when one fails.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import importlib.util
 import io
 import json
 import os
+import subprocess
 import sys
 import traceback
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
+#: The environment variable naming a Python with nerfstudio (``--ns-python``'s default).
+NS_PYTHON_ENV = "CONMAX3D_NS_PYTHON"
 
-def _missing(module: str) -> bool:
-    try:
-        __import__(module)
-    except ImportError:
-        return True
-    return False
+#: The camera models the original 3DGS loader accepts.
+GS_CAMERAS = ("PINHOLE", "SIMPLE_PINHOLE")
+
+#: A check's outcome: its details (OK), or a status and its details.
+Outcome = str | tuple[str, str]
 
 
 def ns_data(d: Path) -> str:
@@ -196,44 +209,189 @@ def _image_dir(root: Path) -> Path:
     return dirs[0] if dirs else root / "images"
 
 
-CHECKS: list[tuple[str, str, str, Callable[[Path], str]]] = [
+def gs_colmap(d: Path) -> Outcome:
+    """``sparse/0`` as the original 3DGS loader reads it (the module docstring)."""
+    import pycolmap
+    from PIL import Image
+
+    sparse = d / "sparse" / "0"
+    if not any((sparse / f"points3D.{ext}").is_file() for ext in ("ply", "bin", "txt")):
+        raise AssertionError("no points3D.ply, .bin or .txt to start the Gaussians from")
+    rec = pycolmap.Reconstruction(str(sparse))
+    problems = []
+    for im in sorted(rec.images.values(), key=lambda im: im.name):
+        path = d / "images" / Path(im.name).name  # the loader's os.path.basename(name)
+        cam = rec.cameras[im.camera_id]
+        if not path.is_file():
+            problems.append(f"{im.name} is not in images/")
+            continue
+        with Image.open(path) as f:
+            if f.size != (cam.width, cam.height):
+                problems.append(
+                    f"{im.name} is {f.size[0]}x{f.size[1]}, its camera {cam.width}x{cam.height}"
+                )
+    if problems:
+        more = f" (and {len(problems) - 3} more)" if len(problems) > 3 else ""
+        raise AssertionError("; ".join(problems[:3]) + more)
+    models = sorted({rec.cameras[im.camera_id].model.name for im in rec.images.values()})
+    msg = (
+        f"{len(rec.images)} images found by name in images/, each the size of its camera; "
+        f"{rec.num_points3D()} points"
+    )
+    distorted = [m for m in models if m not in GS_CAMERAS]
+    if distorted:
+        return "NOTE", (
+            f"camera model {', '.join(distorted)}: 3DGS needs undistorted PINHOLE/SIMPLE_PINHOLE "
+            f"cameras (undistort the images first); {msg}"
+        )
+    return f"camera model {', '.join(models)}; {msg}"
+
+
+#: ``(what the folder must hold, check name, the module it needs, the check)``, in the
+#: order the lines print.
+CHECKS: list[tuple[str, str, str, Callable[[Path], Outcome]]] = [
     ("transforms.json", "nerfstudio-data", "nerfstudio", ns_data),
     ("sparse/0", "pycolmap", "pycolmap", colmap_model),
+    ("sparse/0", "3dgs", "pycolmap", gs_colmap),
     ("sparse/0", "nerfstudio colmap", "nerfstudio", ns_colmap),
     ("transforms.json+sparse/0", "nerfstudio colmap_to_json", "nerfstudio", ns_colmap_to_json),
     ("poses_bounds.npy", "llff", "conmax3d", llff),
 ]
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("folders", nargs="+", type=Path)
+def add_arguments(ap: argparse.ArgumentParser) -> None:
+    """The options of ``conmax3d check`` (and of this file run as a script)."""
+    ap.add_argument("folders", nargs="+", type=Path, metavar="DIR", help="output folders")
+    ap.add_argument(
+        "--ns-python",
+        default=None,
+        metavar="PATH",
+        help=f"a Python with nerfstudio 1.1.5 (scripts/make_ns_venv.sh) to run the nerfstudio "
+        f"checks in (default ${NS_PYTHON_ENV}; unset: this Python, if it has nerfstudio)",
+    )
     ap.add_argument("--verbose", action="store_true", help="show the parsers' own output")
-    a = ap.parse_args(argv)
-    failed = 0
-    for d in a.folders:
-        for entry, name, module, check in CHECKS:
+    ap.add_argument(
+        "--only",
+        choices=["nerfstudio"],
+        default=None,
+        help="run only the nerfstudio checks, in this Python, and print one JSON object per "
+        "result (what the command runs in --ns-python)",
+    )
+
+
+def run(a: argparse.Namespace) -> int:
+    """Run the checks of ``a`` (:func:`add_arguments`), print them; the exit status."""
+    ns = [c for c in CHECKS if c[2] == "nerfstudio"]
+    folders = [d for d in a.folders if d.is_dir()]
+    results = [
+        _result(d, "folder", "FAIL", "not a folder", "") for d in a.folders if d not in folders
+    ]
+    if a.only == "nerfstudio":
+        results += _check_here(folders, ns, a.verbose)
+    else:
+        here = [c for c in CHECKS if c[2] != "nerfstudio"]
+        python = a.ns_python or os.environ.get(NS_PYTHON_ENV)
+        if python:
+            results += _check_here(folders, here, a.verbose)
+            results += _check_in(python, folders, ns, a.verbose)
+        else:
+            results += _check_here(folders, CHECKS, a.verbose)
+        # both Pythons' results in the order they would have had in one
+        folder = {str(d): n for n, d in enumerate(a.folders)}
+        rank = {c[1]: n for n, c in enumerate(CHECKS)}
+        results.sort(key=lambda r: (folder.get(r["folder"], 0), rank.get(r["check"], 0)))
+    if a.only:
+        for r in results:
+            print(json.dumps(r))
+    else:
+        for r in results:
+            if r["status"] != "NA":
+                print(f"{r['status']:<4} {r['folder']} {r['check']}: {r['message']}")
+        print(_checkers(results))
+    return 1 if any(r["status"] == "FAIL" for r in results) else 0
+
+
+def _result(d: Path | str, check: str, status: str, message: str, python: str) -> dict:
+    return dict(folder=str(d), check=check, status=status, message=message, python=python)
+
+
+def _check_here(folders: Sequence[Path], checks: list, verbose: bool) -> list[dict]:
+    """Run ``checks`` in this Python; a check whose files a folder lacks is ``NA``."""
+    out = []
+    for d in folders:
+        for entry, name, module, check in checks:
             if not all((d / e).exists() for e in entry.split("+")):
+                out.append(_result(d, name, "NA", f"no {entry}", sys.executable))
                 continue
-            if _missing(module):
-                print(f"SKIP {d} {name}: {module} is not installed in {sys.executable}")
+            if importlib.util.find_spec(module) is None:
+                why = f"{module} is not installed in {sys.executable}"
+                out.append(_result(d, name, "SKIP", why, sys.executable))
                 continue
             buf = io.StringIO()
             try:
                 with contextlib.redirect_stdout(buf):
-                    msg = check(d)
-                print(f"OK   {d} {name}: {msg}")
+                    got = check(d)
+                status, msg = got if isinstance(got, tuple) else ("OK", got)
             except ImportError as exc:  # e.g. pycolmap, to open a COLMAP input
-                print(f"SKIP {d} {name}: {exc.name} is not installed in {sys.executable}")
+                status, msg = "SKIP", f"{exc.name} is not installed in {sys.executable}"
             except Exception as exc:  # every failure is reported, the next check still runs
-                failed += 1
-                print(f"FAIL {d} {name}: {type(exc).__name__}: {exc}")
-                if a.verbose:
-                    traceback.print_exc()
-            if a.verbose and buf.getvalue():
-                print(buf.getvalue())
-    return 1 if failed else 0
+                status, msg = "FAIL", f"{type(exc).__name__}: {exc}"
+                if verbose:
+                    traceback.print_exc(file=sys.stderr)
+            if verbose and buf.getvalue():
+                print(buf.getvalue(), file=sys.stderr)
+            out.append(_result(d, name, status, msg, sys.executable))
+    return out
+
+
+def _check_in(python: str, folders: Sequence[Path], checks: list, verbose: bool) -> list[dict]:
+    """Run ``checks`` (the nerfstudio ones) in ``python``, this file run as a script."""
+    if not Path(python).is_file():
+        why = f"{python} (--ns-python or ${NS_PYTHON_ENV}) does not exist"
+        return [_result(d, c[1], "SKIP", why, python) for d in folders for c in checks]
+    cmd = [python, str(Path(__file__).resolve()), "--only", "nerfstudio"]
+    cmd += [*(["--verbose"] if verbose else []), *map(str, folders)]
+    proc = subprocess.run(cmd, stdout=subprocess.PIPE, text=True, check=False)
+    results = []
+    for line in proc.stdout.splitlines():
+        with contextlib.suppress(ValueError):
+            results.append(json.loads(line))
+    if proc.returncode not in (0, 1) or not results:
+        why = f"{python} exited with status {proc.returncode} (its error is above)"
+        return [_result(d, c[1], "FAIL", why, python) for d in folders for c in checks]
+    return results
+
+
+def _checkers(results: list[dict]) -> str:
+    """Which checkers ran, in which Python, and which were skipped, and why."""
+    ran: dict[str, list[str]] = {}
+    skipped: dict[str, list[str]] = {}
+    for r in (r for r in results if r["status"] != "NA"):
+        if r["check"] == "folder":
+            continue
+        into, key = (skipped, r["message"]) if r["status"] == "SKIP" else (ran, r["python"])
+        if r["check"] not in into.setdefault(key, []):
+            into[key].append(r["check"])
+    done = {c for checks in ran.values() for c in checks}
+    lines = [f"checkers run in {py}: {', '.join(checks)}" for py, checks in ran.items()]
+    for why, checks in skipped.items():
+        if rest := [c for c in checks if c not in done]:
+            lines.append(f"checkers skipped: {', '.join(rest)}: {why}")
+    if any("nerfstudio is not installed" in why for why in skipped):
+        lines.append(
+            f"  (give --ns-python PATH or set {NS_PYTHON_ENV} to a Python with nerfstudio; "
+            "scripts/make_ns_venv.sh builds one)"
+        )
+    seen = done | {c for checks in skipped.values() for c in checks}
+    if absent := [c[1] for c in CHECKS if c[1] not in seen]:
+        lines.append(f"checkers not run (no folder holds what they read): {', '.join(absent)}")
+    return "\n".join(lines or ["no checker ran"])
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # Run as a script (in the nerfstudio venv): this folder's modules are not top-level ones.
+    here = Path(__file__).resolve().parent
+    sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != here]
+    parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
+    add_arguments(parser)
+    sys.exit(run(parser.parse_args()))

@@ -2,7 +2,7 @@
 
 Usage::
 
-    python scripts/dense_table.py bench_results/dense_beer bench_results/dense_bonsai \
+    conmax3d bench table bench_results/dense_beer bench_results/dense_bonsai \
         --rename images=bonsai
 
 Rows: scene (with its stress variant), k, method; cells: PSNR / SSIM / LPIPS-alex mean over
@@ -10,7 +10,8 @@ the finished runs of the cell (trainer and selection seeds) ± population std, t
 runs, and the PSNR difference to ``uniform`` of the same scene, variant and k (means over
 the same trainer seeds where uniform has them). Also the mean training time per run. Runs
 still in progress or failed (no ``metrics.json``) are left out, so a partial table is
-honest about what it holds.
+honest about what it holds. ``--per-method``, ``--ceiling`` and ``--matrix`` add or print
+other views of the same cells.
 
 The SfM of a pose-free scene is not repeatable to the point (docs/benchmarks.md, "SfM of the
 dense scenes"), so runs made on two builds of its model are told apart: by the model's
@@ -30,6 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
+from conmax3d.errors import InputError
+
 
 def load(folders: list[Path]) -> dict[tuple[str, int, str], list[dict]]:
     """Every finished run under ``folders``, by (scene, k, method).
@@ -47,8 +50,12 @@ def load(folders: list[Path]) -> dict[tuple[str, int, str], list[dict]]:
             scene = metrics.parents[3].name
             info = run["run"]
             config = json.loads((metrics.parent / "config.json").read_text())
-            key = (scene, metrics.parent.name, json.dumps(info, sort_keys=True))
-            key += (json.dumps(run["mean"], sort_keys=True),)
+            key = (
+                scene,
+                metrics.parent.name,
+                json.dumps(info, sort_keys=True),
+                json.dumps(run["mean"], sort_keys=True),
+            )
             if key in seen:
                 continue
             seen.add(key)
@@ -65,8 +72,8 @@ def load(folders: list[Path]) -> dict[tuple[str, int, str], list[dict]]:
 
 def method_label(method: str, config: dict) -> str:
     """The row name of a run: its method, except that ``conmax3d`` recorded without the
-    selector's identity (before 2026-12-16, when that name meant concept coverage alone)
-    is ``conmax3d-concepts``, the name that selector has now."""
+    selector's identity (records older than the selector's rename, when that name meant
+    concept coverage alone) is ``conmax3d-concepts``, the name that selector has now."""
     if method == "conmax3d" and not config.get("selector"):
         return "conmax3d-concepts"
     return method
@@ -128,15 +135,15 @@ def delta(runs: list[dict], base: list[dict]) -> tuple[float, str]:
     return float(np.mean([r["psnr"] for r in runs]) - np.mean(same)), mark
 
 
-#: The practice baselines of issue 12's target (the best of them per cell counts).
+#: The baselines of common practice (the best of them per cell counts in :func:`per_method`).
 PRACTICE = ("motion", "sharpness")
 
 
-def targets(cells: dict[tuple[str, int, str], list[dict]], rename: dict[str, str]) -> str:
-    """Issue 12's target figures per method: the mean over cells (scene, variant, k) of its
-    PSNR difference to uniform, to the best practice baseline of the cell and to ``fvs``,
-    each over the cells that have both (their count in brackets), and the lowest clean cell
-    against uniform. Differences are taken as in the table (:func:`delta`)."""
+def per_method(cells: dict[tuple[str, int, str], list[dict]], rename: dict[str, str]) -> str:
+    """One row per method: the mean over cells (scene, variant, k) of its PSNR difference
+    to uniform, to the best practice baseline of the cell and to ``fvs``, each over the
+    cells that have both (their count in brackets), and the lowest clean cell against
+    uniform. Differences are taken as in the table (:func:`delta`)."""
     lines = [
         "| method | Δ uniform, mean (cells) | range | Δ best practice (cells) "
         "| Δ fvs (cells) | lowest clean cell vs uniform |",
@@ -277,12 +284,17 @@ def _label(scene: str, rename: dict[str, str]) -> str:
     return rename.get(name, name) + at + variant
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("folders", nargs="+", type=Path)
+def add_arguments(ap: argparse.ArgumentParser) -> None:
+    """The options of ``conmax3d bench table``."""
+    ap.add_argument("folders", nargs="+", type=Path, metavar="FOLDER", help="results folders")
     ap.add_argument("--rename", nargs="*", default=[], help="OLD=NEW scene labels")
-    ap.add_argument("--targets", action="store_true", help="also print issue 12's target figures")
     ap.add_argument("--methods", nargs="*", help="only these rows (default: every method)")
+    ap.add_argument(
+        "--per-method",
+        action="store_true",
+        help="also print each method's mean PSNR difference to uniform, to the best "
+        "practice baseline (motion, sharpness) and to fvs over the cells",
+    )
     ap.add_argument(
         "--ceiling", action="store_true", help="also print what the stress costs uniform"
     )
@@ -292,22 +304,25 @@ def main() -> None:
         help="print instead a row per scene and k, a column per method (uniform's PSNR, "
         "the others' difference to it)",
     )
-    args = ap.parse_args()
+
+
+def render(args: argparse.Namespace) -> str:
+    """What ``conmax3d bench table`` prints for the options ``args``."""
     rename = dict(r.split("=", 1) for r in args.rename)
+    if missing := [str(f) for f in args.folders if not f.is_dir()]:
+        raise InputError(f"not a results folder: {', '.join(missing)}")
     cells = load(args.folders)
     if args.methods:
         cells = {c: runs for c, runs in cells.items() if c[2] in args.methods}
-    if args.matrix:
-        print(matrix(cells, rename, args.methods))
-    else:
-        print(table(cells, rename))
-    if args.targets:
-        print()
-        print(targets(cells, rename))
+    parts = [matrix(cells, rename, args.methods) if args.matrix else table(cells, rename)]
+    if args.per_method:
+        parts.append(per_method(cells, rename))
     if args.ceiling:
-        print()
-        print(ceiling(cells, rename))
+        parts.append(ceiling(cells, rename))
+    return "\n\n".join(parts)
 
 
-if __name__ == "__main__":
-    main()
+def run(args: argparse.Namespace) -> int:
+    """``conmax3d bench table``: print :func:`render`."""
+    print(render(args))
+    return 0

@@ -1,4 +1,4 @@
-"""scripts/dense_table.py: the table's differences and issue 12's target figures, exact."""
+"""``conmax3d bench table``: the table's differences and the per-method figures, exact."""
 
 from __future__ import annotations
 
@@ -6,25 +6,28 @@ import json
 
 import pytest
 
+from conmax3d.bench.harness import table as table_module
+from conmax3d.cli import main
+
 
 @pytest.fixture(scope="module")
-def dense_table(load_script):
-    return load_script("dense_table")
+def tables():
+    return table_module
 
 
 def run(psnr: float, seed: int = 0, model: str = "a") -> dict:
     return {"psnr": psnr, "ssim": 0.8, "lpips_alex": 0.2, "model": model, "trainer_seed": seed}
 
 
-def test_delta_uses_the_same_build_and_trainer_seeds(dense_table):
+def test_delta_uses_the_same_build_and_trainer_seeds(tables):
     base = [run(20.0, 0), run(21.0, 1), run(30.0, 0, model="b")]
-    assert dense_table.delta([run(22.0, 1)], base) == (1.0, "")
-    assert dense_table.delta([run(22.0, 2)], base) == (1.5, "")  # no shared seed: the build's
-    value, mark = dense_table.delta([run(22.0, 0, model="c")], base)
+    assert tables.delta([run(22.0, 1)], base) == (1.0, "")
+    assert tables.delta([run(22.0, 2)], base) == (1.5, "")  # no shared seed: the build's
+    value, mark = tables.delta([run(22.0, 0, model="c")], base)
     assert mark == "*" and value == pytest.approx(22.0 - 71.0 / 3)
 
 
-def test_targets_per_method(dense_table):
+def test_per_method_figures(tables):
     cells = {
         ("s", 20, "uniform"): [run(20.0)],
         ("s", 20, "conmax3d"): [run(21.0)],
@@ -34,7 +37,7 @@ def test_targets_per_method(dense_table):
         ("s@blur", 20, "uniform"): [run(18.0)],
         ("s@blur", 20, "conmax3d"): [run(21.0)],
     }
-    lines = dense_table.targets(cells, {}).splitlines()
+    lines = tables.per_method(cells, {}).splitlines()
     row = next(line for line in lines if line.startswith("| conmax3d |"))
     # vs uniform: +1 (clean) and +3 (blur); vs the best practice baseline (motion): +0.5;
     # vs fvs: -1; the lowest clean cell: s k=20
@@ -45,7 +48,7 @@ def test_targets_per_method(dense_table):
     assert "| +1.50 (1) |" in motion  # against sharpness only, not itself
 
 
-def test_ceiling_splits_a_methods_gain_exactly(dense_table):
+def test_ceiling_splits_a_methods_gain_exactly(tables):
     cells = {
         ("s", 20, "uniform"): [run(20.0)],
         ("s@pause", 20, "uniform"): [run(19.0)],
@@ -57,7 +60,7 @@ def test_ceiling_splits_a_methods_gain_exactly(dense_table):
         ("s@exposure", 20, "m"): [run(20.5)],
         ("s", 20, "partial"): [run(21.0)],  # no variant cells: left out of the split
     }
-    out = dense_table.ceiling(cells, {})
+    out = tables.ceiling(cells, {})
     row = next(line for line in out.splitlines() if line.startswith("| s |"))
     # uniform loses 1 / 0 / 3 (mean of four with clean: 1.0); m is +0.5 clean, and its
     # variants are 0 / -0.5 / 0 from its clean cell: +0.5 / +1.5 / +0 / +3.5 -> 1.375
@@ -76,32 +79,32 @@ def _record(folder, method: str, psnr: float, trainer_seed: int = 0) -> None:
     (run_dir / "config.json").write_text(json.dumps({"selector": {"name": method}}))
 
 
-def test_a_copied_run_counts_once(dense_table, tmp_path):
+def test_a_copied_run_counts_once(tables, tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
     _record(a, "uniform", 20.0)
     _record(b, "uniform", 20.0)  # the same record, copied to be reused by a resumed run
     _record(a, "m", 21.0)
     _record(b, "m", 22.0)  # the same identity, another result (another build): both count
     _record(b, "m", 23.0, trainer_seed=1)
-    cells = dense_table.load([a, b])
+    cells = tables.load([a, b])
     assert [r["psnr"] for r in cells[("s", 20, "uniform")]] == [20.0]
     assert sorted(r["psnr"] for r in cells[("s", 20, "m")]) == [21.0, 22.0, 23.0]
 
 
-def test_matrix_rows_columns_and_best(dense_table):
+def test_matrix_rows_columns_and_best(tables):
     cells = {
         ("s", 20, "uniform"): [run(20.0), run(21.0, seed=1)],
         ("s", 20, "m"): [run(22.0)],  # against uniform's seed-0 run: +2
         ("s", 20, "n"): [run(19.0)],
         ("s@blur", 20, "uniform"): [run(18.0)],
     }
-    out = dense_table.matrix(cells, {"s": "scene"}, ["uniform", "m", "n"]).splitlines()
+    out = tables.matrix(cells, {"s": "scene"}, ["uniform", "m", "n"]).splitlines()
     assert out[0] == "| scene | k | uniform | m | n |"
     assert out[2] == "| scene | 20 | 20.50 | **+2.00** | -1.00 |"
     assert out[3] == "| scene@blur | 20 | 18.00 | – | – |"  # alone in its row: not bold
 
 
-def test_matrix_ranks_each_method_against_uniform_on_its_own_build(dense_table):
+def test_matrix_ranks_each_method_against_uniform_on_its_own_build(tables):
     # m ran on build b, whose uniform is 5 dB higher: its raw PSNR is the row's highest, but
     # it is 1 dB below uniform there, while n is 1 dB above uniform on build a.
     cells = {
@@ -109,5 +112,18 @@ def test_matrix_ranks_each_method_against_uniform_on_its_own_build(dense_table):
         ("s", 20, "m"): [run(24.0, model="b")],
         ("s", 20, "n"): [run(21.0)],
     }
-    out = dense_table.matrix(cells, {}, ["uniform", "m", "n"]).splitlines()
+    out = tables.matrix(cells, {}, ["uniform", "m", "n"]).splitlines()
     assert out[2] == "| s | 20 | 22.50 | -1.00 | **+1.00** |"
+
+
+def test_the_command_prints_the_table_and_the_views_asked_for(tmp_path, capsys):
+    _record(tmp_path / "a", "uniform", 20.0)
+    _record(tmp_path / "a", "m", 21.5)
+    assert main(["bench", "table", str(tmp_path / "a"), "--rename", "s=scene", "--per-method"]) == 0
+    table, per_method = capsys.readouterr().out.rstrip("\n").split("\n\n")
+    assert table.splitlines()[3].startswith("| scene | 20 | m | 1 | 21.50 |")
+    assert "| +1.50 |" in table.splitlines()[3]
+    assert per_method.splitlines()[2].startswith("| m | +1.50 (1) |")
+    assert main(["bench", "table", str(tmp_path / "a"), "--matrix", "--methods", "m"]) == 0
+    assert capsys.readouterr().out.splitlines()[0] == "| scene | k | m |"
+    assert main(["bench", "table"]) == 2  # a folder is required
