@@ -223,7 +223,9 @@ def build_parser() -> argparse.ArgumentParser:
     c = sub.add_parser(
         "check",
         help="load output folders with the parsers that train from them",
-        description=check.__doc__.split("\n\n")[0] if check.__doc__ else None,
+        description="Load output folders with the parsers that train from them: nerfstudio's "
+        "dataparsers (in --ns-python), pycolmap, the original 3DGS loader's conventions, "
+        "LLFF's. One OK/NOTE/FAIL/SKIP line per check; exit status 1 when one fails.",
     )
     check.add_arguments(c)
     c.set_defaults(handler=check.run)
