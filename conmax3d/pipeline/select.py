@@ -221,7 +221,14 @@ def _auto_k(
     rule = auto_k(curve, name=name, target=coverage, k_min=k_min, k_max=k_max)
     k, reached = rule.k, rule.reached
     if k != len(result.picks):
+        first = result.timings
         result = selector.select(frames, k, ctx)  # cached features: only the greedy reruns
+        # The rerun reads the features from the cache (its per-frame stages cost ~0): the
+        # time of a stage is that of both passes, so that the first one's work is not lost.
+        result.timings = {
+            name: first.get(name, 0.0) + result.timings.get(name, 0.0)
+            for name in {**first, **result.timings}
+        }
     info = {
         "rule": rule.rule,
         "curve": name,
