@@ -117,14 +117,10 @@ def test_plan_and_validation(tmp_path: Path) -> None:
 
 
 def test_config_files_parse(tmp_path: Path) -> None:
-    root = Path(__file__).resolve().parents[3] / "configs"
-    for name in (
-        "bench_llff_k10.toml",
-        "bench_toy.toml",
-        "bench_dense.toml",
-        "bench_phases_llff.toml",
-    ):
-        cfg = BenchConfig.load(root / name)
+    configs = sorted((Path(__file__).resolve().parents[3] / "benchmarks" / "configs").glob("*"))
+    assert configs
+    for path in configs:
+        cfg = BenchConfig.load(path)
         assert cfg.methods and cfg.scenes
     (tmp_path / "c.toml").write_text("scenes = [")
     with pytest.raises(ConMax3DError, match="cannot parse"):

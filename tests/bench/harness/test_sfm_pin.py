@@ -188,5 +188,5 @@ def test_committed_pins_are_whole() -> None:
             np.broadcast_to(np.eye(3), (n_img, 3, 3)),
             atol=1e-9,
         )
-    dense = BenchConfig.load(repo / "configs" / "bench_dense.toml")
+    dense = BenchConfig.load(repo / "benchmarks" / "configs" / "dense_beer.toml")
     assert Path(dense.sfm_options().pins) == (repo / "benchmarks" / "sfm").resolve()
