@@ -1,6 +1,7 @@
 #!/usr/bin/env python
-"""Issue 16's targets side by side in one run: this project, the same code on one core,
-and the decode-only floor, with the machine's load at the time of each figure.
+"""The speed targets (docs/benchmarks.md, "How fast and how large?") side by side in one run:
+this project, the same code on one core, and the decode-only floor, with the machine's load at
+the time of each figure.
 
 Every figure is a whole process (``conmax3d`` CLI or ``python -c``) started from this
 script: its wall clock, the CPU seconds of its process tree (user + system, pool workers
@@ -174,7 +175,7 @@ def greedy_cmd() -> list[str]:
 def calibration_cmd() -> list[str]:
     """CPU seconds of two fixed workloads: a pure-Python loop and the Felzenszwalb segmenter
     at full size (``work_side=0``, pinned whatever the default) on a fixed 504x378 image.
-    The shared machine's speed changes between sittings (the same commands have run 2-3x
+    The shared machine's speed changes between sessions (the same commands have run 2-3x
     slower with the load average near 1), so each table carries these two figures: compare
     tables through them, not through the wall clocks."""
     code = (

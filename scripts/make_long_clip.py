@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Build a long 1080p test clip from a short one: upscale, then play it forward and back.
 
-The shared data holds no 1,000-frame 1080p video; issue 16's target needs one. This
+The shared data holds no 1,000-frame 1080p video; the speed targets need one. This
 script makes it deterministically from ``Beer.mp4`` (720x1280 portrait, 706 frames):
 every source frame is upscaled to 1080x1920 (swscale, bicubic) and the frames are written
 in ping-pong order (0, 1, ..., 705, 704, ..., 1, 0, 1, ...) until ``--frames`` frames,

@@ -8,7 +8,7 @@ Sub-packages by role:
 - :mod:`.metrics`: PSNR and SSIM (``image``), offline LPIPS (``lpips``).
 - :mod:`.harness`: the ``conmax3d bench`` command (``config``, ``scenes``, ``run``,
   ``summarize``), the pose oracles it compares selectors with (``oracle``, registered by
-  ``run``) and the camera-proximity study (``proximity``).
+  ``run``) and the camera-proximity distances (``proximity``).
 
 Importing this package loads no torch; the backends are built through
 ``conmax3d.bench.splat.base.BACKENDS``. ``pip install conmax3d`` without the ``[bench]``

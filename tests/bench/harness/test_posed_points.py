@@ -79,21 +79,40 @@ def test_nerfstudio_cameras_project_points_exactly(tmp_path: Path) -> None:
     np.testing.assert_allclose(uv, _project(X, c2w_cv[0], K_full) / 2, atol=1e-9)
 
 
+def _write_as_nerfstudio(scene: Path, out: Path, images: str = "images_2") -> Path:
+    """``scene``'s COLMAP model (``sparse/0``) as ``out/transforms.json``; images linked."""
+    import pycolmap
+
+    rec = pycolmap.Reconstruction(str(scene / "sparse" / "0"))
+    (out / images).mkdir(parents=True, exist_ok=True)
+    frames = []
+    for im in sorted(rec.images.values(), key=lambda im: im.name):
+        cam = rec.cameras[im.camera_id]
+        w2c = np.eye(4)
+        w2c[:3] = im.cam_from_world().matrix()
+        f, cx, cy = cam.params[:3]  # SIMPLE_RADIAL / SIMPLE_PINHOLE: f, cx, cy first
+        link = out / images / im.name
+        if not link.exists():
+            link.symlink_to((scene / images / im.name).resolve())
+        frames.append(
+            {
+                "file_path": f"{images}/{im.name}",
+                "transform_matrix": (np.linalg.inv(w2c) @ GL_TO_CV).tolist(),
+                **{"fl_x": f, "fl_y": f, "cx": cx, "cy": cy, "w": cam.width, "h": cam.height},
+            }
+        )
+    (out / "transforms.json").write_text(json.dumps({"frames": frames}, indent=1))
+    return out
+
+
 def test_beer_as_nerfstudio_projects_the_colmap_points(shared_data: Path, tmp_path: Path) -> None:
     """beer's COLMAP model written as a transforms.json: the cameras our reader returns are
     the COLMAP reader's, and put COLMAP's points where its 2D observations are (within the
     dropped radial term: about 0.4 px median at 360x640)."""
-    import importlib.util
-
     import pycolmap
 
-    script = Path(__file__).resolve().parents[3] / "scripts" / "posed_points_check.py"
-    spec = importlib.util.spec_from_file_location("posed_points_check", script)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
     root = shared_data / "handheld_yhuoyuh" / "beer"
-    module.write_as_nerfstudio(root, tmp_path)
+    _write_as_nerfstudio(root, tmp_path)
     rec = pycolmap.Reconstruction(str(root / "sparse" / "0"))
     ns = open_source(tmp_path, long_side=None)
     co = open_source(root, long_side=None)
