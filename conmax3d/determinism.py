@@ -5,8 +5,8 @@ order equal keys differently: the AVX-512 and the AVX2 builds inside one numpy w
 two orders of the same array. scikit-image's Felzenszwalb sorts its graph's edges that way
 and scikit-learn's HDBSCAN its spanning tree's edges, and both outputs depend on the order
 of tied edges, so the same frames gave other segments, other concepts and other picks on an
-AMD (AVX2) machine than on an Intel (AVX-512) one (docs/benchmarks.md, "Same picks on every
-machine"). Inside :func:`stable_argsort`, those modules sort with ``kind="stable"``, which
+AMD (AVX2) machine than on an Intel (AVX-512) one (docs/design.md, "Speed without changing
+the picks"). Inside :func:`stable_argsort`, those modules sort with ``kind="stable"``, which
 keeps tied keys in their input order, and that order does not depend on the CPU.
 """
 

@@ -18,7 +18,7 @@ extra selects and reports without this package's dependencies.
 import os
 
 # OpenMP threads that spin while waiting made torch 10-30x slower when the other core was
-# busy (docs/benchmarks.md); it must be set before torch or the rasterizer start.
+# busy (measured); it must be set before torch or the rasterizer start.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 from conmax3d.bench.harness.config import BenchConfig

@@ -1,6 +1,6 @@
 """Viewpoint spread without poses: every frame should have a pick near it in viewpoint.
 
-PSNR of a view falls with the distance to the nearest training cameras (docs/benchmarks.md,
+PSNR of a view falls with the distance to the nearest training cameras (docs/design.md,
 the proximity fit), so the term to maximise is a facility-location (k-median-like) score
 over a pose-free viewpoint distance ``d(j, s)``:
 

@@ -25,7 +25,7 @@ from collections.abc import Sequence
 import numpy as np
 
 #: Two frames look alike (each stands in for the other) at this thumbnail NCC or above.
-#: Chosen on Beer.mp4 (docs/benchmarks.md, "-k auto and the budget advice"): 95% view
+#: Chosen on Beer.mp4 (docs/design.md, "`-k auto` and the budget advice"): 95% view
 #: coverage then needs about the k that reconstructions of such a clip use (20-40).
 VIEW_SIMILARITY = 0.6
 

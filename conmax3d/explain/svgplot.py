@@ -2,9 +2,9 @@
 
 The report's three plots (coverage curve, embedding distances, camera top view) are
 simple enough not to need a plotting library: importing Matplotlib and laying out its
-figures took most of a warm ``conmax3d select`` with the report (docs/benchmarks.md, issue
-16). An :class:`SvgPlot` is one set of axes with linear scales; marks are added in data
-coordinates and :meth:`SvgPlot.save` writes the file with its ticks, grid and legend.
+figures took most of a warm ``conmax3d select`` with the report. An :class:`SvgPlot` is one
+set of axes with linear scales; marks are added in data coordinates and
+:meth:`SvgPlot.save` writes the file with its ticks, grid and legend.
 Browsers show an SVG in an ``<img>`` as they show a PNG, and it stays sharp when zoomed.
 """
 

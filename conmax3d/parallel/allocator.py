@@ -4,7 +4,7 @@ Each frame allocates and frees arrays of a few megabytes (the image, its masks, 
 network's activations). With glibc's defaults those are mapped fresh for each frame and
 their pages faulted in again (``mmap`` above a threshold that starts at 128 KiB, and heap
 tops over 128 KiB returned to the system). Raising both thresholds lets the allocator reuse
-the pages (measurements: docs/benchmarks.md, "The allocator's thresholds").
+the pages (measurements: docs/design.md, "Speed without changing the picks").
 :func:`keep_freed_memory` is called by the CLI, once per process; forked workers inherit it.
 A library caller may call it too. Elsewhere than glibc it does nothing.
 """

@@ -2,8 +2,8 @@
 
 A nerfstudio ``transforms.json`` (instant-ngp's fox, a Blender-style capture) has poses and
 intrinsics but no points, and a Gaussian-splatting trainer started from random points
-fits floaters in front of the training cameras (``docs/benchmarks.md``, "Posed scenes
-without points"). This module gives such a scene the points an SfM step would: SIFT
+fits floaters in front of the training cameras (instant-ngp's fox: 10-11 dB for every
+selector). This module gives such a scene the points an SfM step would: SIFT
 features of every frame (pycolmap, CPU), matched exhaustively up to ``exhaustive_max``
 frames and sequentially in name order beyond (as :func:`conmax3d.selectors.sfm.run_sfm`
 matches), verified with the known intrinsics, and triangulated with the cameras held fixed

@@ -4,7 +4,7 @@ Each variant is a pure, seeded function of the pool (:class:`StressPool`: the fr
 selectors may pick, in capture order, with their names and cameras) that returns a new
 pool; the test views are never touched, so every variant is scored against the clean
 originals. What each one stands for, and how exactly it is made, is in docs/benchmarks.md
-("Dense captures"); in short:
+("Protocol"); in short:
 
 * ``pause``: the operator stops; a few short stretches are held for many frames, each copy
   with fresh sensor-like noise and a JPEG re-encoding, keeping the stretch's cameras.

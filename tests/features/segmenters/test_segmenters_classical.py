@@ -119,7 +119,7 @@ def test_work_side_segments_a_smaller_copy_into_full_size_masks(llff_frames):
             assert b.shape[1:] == img.shape[:2]
             assert b.sum(0).max() == 1 and b.sum() == img.shape[0] * img.shape[1]
             # as many regions as at full size, give or take (Felzenszwalb's regions move with
-            # the resolution: docs/benchmarks.md, "Segmenting at half size")
+            # the resolution)
             assert 0.6 <= b.shape[0] / a.shape[0] <= 1.6, (scene, a.shape[0], b.shape[0])
     # an image no larger than work_side is segmented as it is
     small = llff_frames["fern"][0][:200, :250]
