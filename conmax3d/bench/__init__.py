@@ -8,7 +8,7 @@ Sub-packages by role:
 - :mod:`.metrics`: PSNR and SSIM (``image``), offline LPIPS (``lpips``).
 - :mod:`.harness`: the ``conmax3d bench`` command (``config``, ``scenes``, ``run``,
   ``summarize``), the pose oracles it compares selectors with (``oracle``, registered by
-  ``run``) and the camera-proximity study (``proximity``).
+  ``run``) and the camera-proximity distances (``proximity``).
 
 Importing this package loads no torch; the backends are built through
 ``conmax3d.bench.splat.base.BACKENDS``. ``pip install conmax3d`` without the ``[bench]``
@@ -18,7 +18,7 @@ extra selects and reports without this package's dependencies.
 import os
 
 # OpenMP threads that spin while waiting made torch 10-30x slower when the other core was
-# busy (docs/benchmarks.md); it must be set before torch or the rasterizer start.
+# busy (measured); it must be set before torch or the rasterizer start.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 from conmax3d.bench.harness.config import BenchConfig
