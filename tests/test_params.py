@@ -9,7 +9,7 @@ from conmax3d.cli import build_parser, main
 from conmax3d.errors import UsageError
 from conmax3d.params import parameters, parse_assignments, parse_value
 from conmax3d.registry import SELECTORS
-from conmax3d.selectors.conmax3d import ConMax3D, ConMax3DPaper
+from conmax3d.selectors.conmax3d_concepts import ConMax3DConcepts, ConMax3DPaper
 from conmax3d.selectors.conmax3d_view import ConMax3DView
 
 
@@ -19,7 +19,7 @@ def test_parameters_are_the_dataclass_fields_with_their_defaults():
     assert params["min_samples"].default is None  # the paper's, not ConMax3D's 3
     assert params["reduce"].default == "none"
     assert params["embedder_params"].default == {"mode": "crop"}
-    assert parameters(ConMax3D)[0].name == "segmenter"
+    assert parameters(ConMax3DConcepts)[0].name == "segmenter"
     assert params["dims"].help == "Dimensions kept by the reduction."
     assert params["dims"].flag == "--dims" and params["dims"].scalar
     assert not params["segmenter_params"].scalar
@@ -74,7 +74,7 @@ def test_select_takes_a_selector_instance(synthetic_scene, tmp_path):
     assert typed.indices == by_name.indices
     assert typed.result.params == by_name.result.params
     with pytest.raises(UsageError, match="selector instance"):
-        conmax3d.select(synthetic_scene, 3, method=ConMax3D(), params={"dims": 4})
+        conmax3d.select(synthetic_scene, 3, method=ConMax3DConcepts(), params={"dims": 4})
 
 
 def test_set_reaches_the_selector(tmp_path, capsys):

@@ -1,6 +1,6 @@
 """Frame selectors: ConMax3D and the baselines, all behind one Protocol."""
 
-from conmax3d.selectors import conmax3d  # noqa: F401  (registers "conmax3d-concepts")
+from conmax3d.selectors import conmax3d_concepts  # noqa: F401  (registers "conmax3d-concepts")
 from conmax3d.selectors.base import Pick, SelectContext, SelectionResult, Selector
 from conmax3d.selectors.greedy import GreedyStep, greedy_lazy, greedy_naive
 

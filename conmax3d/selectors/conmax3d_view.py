@@ -1,7 +1,8 @@
 """``conmax3d``, the default: concept coverage plus pose-free viewpoint spread and quality.
 
 Registered as ``conmax3d`` since 2026-12-16 (``conmax3d-view`` before, still an alias; the
-concept term alone is ``conmax3d-concepts``, :class:`conmax3d.selectors.conmax3d.ConMax3D`).
+concept term alone is ``conmax3d-concepts``,
+:class:`conmax3d.selectors.conmax3d_concepts.ConMax3DConcepts`).
 
 The objective is the weighted sum, through the one greedy engine, of
 
@@ -53,7 +54,7 @@ from conmax3d.features.frame_quality import measure_frames, pool_digest, relativ
 from conmax3d.features.motion import keyframe_motion, step_motion
 from conmax3d.registry import SELECTORS
 from conmax3d.selectors.base import SelectContext
-from conmax3d.selectors.conmax3d import ConMax3D, ExtraTerms
+from conmax3d.selectors.conmax3d_concepts import ConMax3DConcepts, ExtraTerms
 from conmax3d.selectors.motion import motion_segments, segment_cores
 
 if TYPE_CHECKING:
@@ -107,7 +108,7 @@ def is_ordered(descriptors: np.ndarray) -> bool:
 
 @SELECTORS.register("conmax3d")
 @dataclass
-class ConMax3DView(ConMax3D):
+class ConMax3DView(ConMax3DConcepts):
     """The default: concept coverage plus pose-free viewpoint spread, frame quality and
     near-duplicate suppression.
 

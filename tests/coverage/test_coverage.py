@@ -10,7 +10,7 @@ from conmax3d.features.segments import (
     pack_bitmaps,
     unpack_bitmaps,
 )
-from conmax3d.selectors.conmax3d import select_by_coverage
+from conmax3d.selectors.conmax3d_concepts import select_by_coverage
 from conmax3d.selectors.greedy import greedy_naive
 
 

@@ -32,16 +32,16 @@ def _walk(n: int, seed: int = 0, pause: int = 0) -> np.ndarray:
 def test_the_default_name_is_the_view_objective_and_its_former_name_an_alias():
     from conmax3d.pipeline.select import select
     from conmax3d.registry import SELECTORS
-    from conmax3d.selectors.conmax3d import ConMax3D
+    from conmax3d.selectors.conmax3d_concepts import ConMax3DConcepts
 
     assert SELECTORS.get("conmax3d") is ConMax3DView
     assert SELECTORS.get("conmax3d-view") is ConMax3DView
-    assert SELECTORS.get("conmax3d-concepts") is ConMax3D
+    assert SELECTORS.get("conmax3d-concepts") is ConMax3DConcepts
     assert SELECTORS.aliases()["conmax3d-view"] == "conmax3d"
     assert "conmax3d-view" not in SELECTORS.names() and "conmax3d-view" in SELECTORS
     # What ran is named by the selector, whichever name built it.
     assert SELECTORS.create("conmax3d-view").name == "conmax3d"
-    assert ConMax3DView().motion == "keyframe" and ConMax3D().name == "conmax3d-concepts"
+    assert ConMax3DView().motion == "keyframe" and ConMax3DConcepts().name == "conmax3d-concepts"
     assert select.__kwdefaults__["method"] == "conmax3d"
 
 

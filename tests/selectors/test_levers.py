@@ -6,7 +6,11 @@ import pytest
 from conmax3d.coverage.coverage import concept_elements
 from conmax3d.coverage.quality import local_sharpness, quality_elements, sharpness_levels
 from conmax3d.errors import UsageError
-from conmax3d.selectors.conmax3d import ConMax3D, select_by_coverage, singleton_outliers
+from conmax3d.selectors.conmax3d_concepts import (
+    ConMax3DConcepts,
+    select_by_coverage,
+    singleton_outliers,
+)
 from conmax3d.selectors.greedy import coverage_total, greedy_lazy, greedy_naive
 from conmax3d.selectors.windows import even_windows
 from tests.coverage.test_coverage import table
@@ -124,10 +128,10 @@ def test_first_ends_forces_both_ends_then_greedy_on_the_rest(seed):
 
 def test_lever_parameters_are_validated():
     with pytest.raises(UsageError, match="strata"):
-        ConMax3D(strata="time")
+        ConMax3DConcepts(strata="time")
     with pytest.raises(UsageError, match="first"):
-        ConMax3D(first="seed")
+        ConMax3DConcepts(first="seed")
     with pytest.raises(UsageError, match="outliers"):
-        ConMax3D(outliers="keep")
+        ConMax3DConcepts(outliers="keep")
     with pytest.raises(UsageError, match="sharpness"):
-        ConMax3D(sharpness=-1.0)
+        ConMax3DConcepts(sharpness=-1.0)

@@ -137,7 +137,29 @@ def selector_identity(method: str, params: dict[str, Any] | None) -> dict[str, A
     cls = type(selector)
     is_instance = dataclasses.is_dataclass(selector) and not isinstance(selector, type)
     fields = dataclasses.asdict(selector) if is_instance else {}  # type: ignore[arg-type]
-    return jsonable({"class": f"{cls.__module__}.{cls.__qualname__}", "params": fields})
+    return jsonable({"class": recorded_class(cls), "params": fields})
+
+
+def recorded_class(cls: type) -> str:
+    """How run settings name a selector class: its module and name, or its ``RECORDED_AS``
+    when it has one (a class that moved or was renamed after runs were recorded keeps the
+    name they hold). Only the class's own attribute counts: a subclass is another selector.
+    """
+    own = cls.__dict__.get("RECORDED_AS")
+    return own if isinstance(own, str) else f"{cls.__module__}.{cls.__qualname__}"
+
+
+def _class_recorded_as(name: str) -> Any:
+    """The class that :func:`recorded_class` names ``name``: a registered selector's, else
+    the class at that module path."""
+    from conmax3d.registry import SELECTORS
+
+    for registered in SELECTORS.names():
+        factory = SELECTORS.get(registered)
+        if isinstance(factory, type) and recorded_class(factory) == name:
+            return factory
+    module, _, qualname = name.rpartition(".")
+    return getattr(importlib.import_module(module), qualname)
 
 
 def _comparable(settings: Any) -> Any:
@@ -167,8 +189,7 @@ def _without_new_defaults(settings: dict[str, Any], old: Any) -> dict[str, Any]:
         new_sel, old_sel = settings["selector"], old["selector"]
         if new_sel["class"] != old_sel["class"]:
             return settings
-        module, _, qualname = new_sel["class"].rpartition(".")
-        cls = getattr(importlib.import_module(module), qualname)
+        cls = _class_recorded_as(new_sel["class"])
         defaults = {
             f.name: f.default
             for f in dataclasses.fields(cls)

@@ -416,6 +416,27 @@ def test_a_parameter_whose_default_changed_the_picks_redoes_the_runs(tmp_path: P
     assert _is_done(run, {"selector": selector_identity("conmax3d", {"revisit": 0.0})})
 
 
+#: Selector classes as the bench records name them (``selector.class`` in
+#: benchmarks/results/**/config.json), whatever module holds them now.
+RECORDED_CLASSES = {
+    "conmax3d": "conmax3d.selectors.conmax3d_view.ConMax3DView",
+    "conmax3d-view": "conmax3d.selectors.conmax3d_view.ConMax3DView",
+    "conmax3d-concepts": "conmax3d.selectors.conmax3d.ConMax3D",
+    "conmax3d-paper": "conmax3d.selectors.conmax3d.ConMax3DPaper",
+    "conmax3d-spread": "conmax3d.selectors.conmax3d.ConMax3DSpread",
+    "uniform": "conmax3d.selectors.uniform.UniformSelector",
+}
+
+
+def test_a_moved_selector_keeps_the_class_its_records_name(tmp_path: Path) -> None:
+    from conmax3d.bench.harness.run import _is_done, selector_identity
+
+    assert {m: selector_identity(m, None)["class"] for m in RECORDED_CLASSES} == RECORDED_CLASSES
+    # The recorded name still finds the class's defaults: an added parameter keeps the runs.
+    now = selector_identity("conmax3d-paper", None)
+    assert _is_done(_run_recorded_without(tmp_path, now, "first"), {"selector": now})
+
+
 @dataclass
 class SlowMeanBackend(MeanImageBackend):
     """The mean-image backend that holds each training for a moment and notes when it ran

@@ -1,10 +1,10 @@
-"""ConMax3D: pick the frames that together cover the most concept pixels.
+"""The concept-only ConMax3D: pick the frames that together cover the most concept pixels.
 
 Segment every frame, embed every segment, cluster the embeddings into concepts, then
 greedily maximise the coverage of (concept, pixel) pairs (see :mod:`.coverage`). Poses
 are never used. Registered as ``conmax3d-concepts`` (the default ``conmax3d`` until
-2026-12-16; the default is now its viewpoint variant, :mod:`.conmax3d_view`), with the
-variants ``conmax3d-paper`` and ``conmax3d-spread``.
+2026-12-16; the default is now its viewpoint variant, :mod:`conmax3d.selectors.conmax3d`),
+with the variants ``conmax3d-paper`` and ``conmax3d-spread``.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import MISSING, asdict, dataclass, field, fields
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
@@ -64,7 +64,7 @@ FIRST_RULES = ("coverage", "ends")
 
 @SELECTORS.register("conmax3d-concepts")
 @dataclass
-class ConMax3D:
+class ConMax3DConcepts:
     """Concept coverage alone, pose-free (the default ``conmax3d`` before 2026-12-16).
 
     Attributes:
@@ -110,6 +110,10 @@ class ConMax3D:
     strata: str = "none"
     first: str = "coverage"
     name: str = field(default="conmax3d-concepts", init=False)
+
+    #: The class as bench records name it (``selector.class`` of a run's settings): its
+    #: module and name when the records were made, kept so that they still match.
+    RECORDED_AS: ClassVar[str] = "conmax3d.selectors.conmax3d.ConMax3D"
 
     def __post_init__(self) -> None:
         self._drop_foreign_component_defaults()
@@ -295,7 +299,7 @@ def select_by_coverage(
             same way.
         strata: When > 0, at most one pick in each of ``strata`` consecutive windows of
             the pool (partition-matroid greedy); 0: unconstrained.
-        first: ``"coverage"`` or ``"ends"`` (see :class:`ConMax3D`).
+        first: ``"coverage"`` or ``"ends"`` (see :class:`ConMax3DConcepts`).
         extra: Further weighted terms and near-duplicate groups (a variant's); each
             pick then records its gain in every term (``Pick.term_gains``) and the term
             of the largest (``Pick.term``).
@@ -383,7 +387,7 @@ def select_by_coverage(
 
 @SELECTORS.register("conmax3d-paper")
 @dataclass
-class ConMax3DPaper(ConMax3D):
+class ConMax3DPaper(ConMax3DConcepts):
     """ConMax3D exactly as the paper describes it: masked-crop embeddings, HDBSCAN on the
     raw vectors, outliers discarded. Kept unchanged so every variant is measured against it.
     """
@@ -392,14 +396,16 @@ class ConMax3DPaper(ConMax3D):
     reduce: str = "none"
     min_samples: int | None = None
     name: str = field(default="conmax3d-paper", init=False)
+    RECORDED_AS: ClassVar[str] = "conmax3d.selectors.conmax3d.ConMax3DPaper"
 
 
 @SELECTORS.register("conmax3d-spread")
 @dataclass
-class ConMax3DSpread(ConMax3D):
+class ConMax3DSpread(ConMax3DConcepts):
     """Experimental: ConMax3D plus the appearance-representation term (weight 1), so that
     frames far along the camera path count (docs/benchmarks.md has its measurements).
     """
 
     spread: float = 1.0
     name: str = field(default="conmax3d-spread", init=False)
+    RECORDED_AS: ClassVar[str] = "conmax3d.selectors.conmax3d.ConMax3DSpread"

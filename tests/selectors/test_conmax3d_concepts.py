@@ -17,7 +17,7 @@ import pytest
 
 import conmax3d
 from conmax3d.registry import SELECTORS
-from conmax3d.selectors.conmax3d import ConMax3D
+from conmax3d.selectors.conmax3d_concepts import ConMax3DConcepts
 
 FAST = {"embedder": "color"}
 
@@ -34,7 +34,7 @@ FORMER_PICKS: dict[tuple[tuple[tuple[str, Any], ...], int], list[int]] = {
 
 def test_the_name_builds_the_concept_only_class():
     sel = SELECTORS.create("conmax3d-concepts", **FAST)
-    assert type(sel) is ConMax3D and sel.name == "conmax3d-concepts"
+    assert type(sel) is ConMax3DConcepts and sel.name == "conmax3d-concepts"
     assert SELECTORS.describe("conmax3d-concepts").startswith("Concept coverage alone")
 
 
@@ -42,7 +42,7 @@ def test_the_same_picks_and_gains_as_the_former_default(synthetic_scene, tmp_pat
     by_name = conmax3d.select(
         synthetic_scene, 6, method="conmax3d-concepts", params=FAST, cache_dir=tmp_path
     )
-    typed = conmax3d.select(synthetic_scene, 6, method=ConMax3D(**FAST), cache_dir=tmp_path)
+    typed = conmax3d.select(synthetic_scene, 6, method=ConMax3DConcepts(**FAST), cache_dir=tmp_path)
     assert by_name.indices == typed.indices == [8, 11, 3, 0, 6, 10]
     assert [p.gain for p in by_name.result.picks] == [1208, 612, 492, 371, 296, 188]
     assert by_name.result.method == "conmax3d-concepts"
