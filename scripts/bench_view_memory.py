@@ -23,7 +23,10 @@ from scipy import ndimage
 
 from conmax3d.coverage.viewpoint import quality_levels, viewpoint_elements
 from conmax3d.features.frame_quality import FrameMeasures, relative_quality
-from conmax3d.selectors import conmax3d_view as v
+from conmax3d.selectors import conmax3d as v
+
+if not hasattr(v, "viewpoint_geometry"):  # a checkout from when the default was conmax3d_view
+    from conmax3d.selectors import conmax3d_view as v
 
 
 def main() -> None:

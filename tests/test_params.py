@@ -9,8 +9,8 @@ from conmax3d.cli import build_parser, main
 from conmax3d.errors import UsageError
 from conmax3d.params import parameters, parse_assignments, parse_value
 from conmax3d.registry import SELECTORS
+from conmax3d.selectors.conmax3d import ConMax3D
 from conmax3d.selectors.conmax3d_concepts import ConMax3DConcepts, ConMax3DPaper
-from conmax3d.selectors.conmax3d_view import ConMax3DView
 
 
 def test_parameters_are_the_dataclass_fields_with_their_defaults():
@@ -69,7 +69,7 @@ def test_select_takes_a_selector_instance(synthetic_scene, tmp_path):
         synthetic_scene, 3, params={"embedder": "color", "dims": 4}, cache_dir=tmp_path
     )
     typed = conmax3d.select(
-        synthetic_scene, 3, method=ConMax3DView(embedder="color", dims=4), cache_dir=tmp_path
+        synthetic_scene, 3, method=ConMax3D(embedder="color", dims=4), cache_dir=tmp_path
     )
     assert typed.indices == by_name.indices
     assert typed.result.params == by_name.result.params

@@ -17,7 +17,7 @@ __all__ = [
 # The default "conmax3d" and the baselines (each module registers its selector; heavy imports
 # stay inside functions).
 from conmax3d.selectors import (  # noqa: F401
-    conmax3d_view,
+    conmax3d,
     fvs,
     motion,
     pcm,

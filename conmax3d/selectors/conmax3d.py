@@ -2,7 +2,7 @@
 
 Registered as ``conmax3d`` since 2026-12-16 (``conmax3d-view`` before, still an alias; the
 concept term alone is ``conmax3d-concepts``,
-:class:`conmax3d.selectors.conmax3d_concepts.ConMax3DConcepts`).
+:class:`conmax3d.selectors.conmax3d_concepts.ConMax3DConcepts`, which this class extends).
 
 The objective is the weighted sum, through the one greedy engine, of
 
@@ -108,7 +108,7 @@ def is_ordered(descriptors: np.ndarray) -> bool:
 
 @SELECTORS.register("conmax3d")
 @dataclass
-class ConMax3DView(ConMax3DConcepts):
+class ConMax3D(ConMax3DConcepts):
     """The default: concept coverage plus pose-free viewpoint spread, frame quality and
     near-duplicate suppression.
 
@@ -169,6 +169,10 @@ class ConMax3DView(ConMax3DConcepts):
     #: Parameters whose default changed the picks when they were added, with the value that
     #: keeps the picks of before (bench records made without the parameter were made so).
     BEFORE_ADDED: ClassVar[dict[str, Any]] = {"revisit": 0.0}
+
+    #: The class as bench records name it (``selector.class`` of a run's settings): its
+    #: module and name when the records were made, kept so that they still match.
+    RECORDED_AS: ClassVar[str] = "conmax3d.selectors.conmax3d_view.ConMax3DView"
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -342,7 +346,7 @@ def motion_coordinate(
     thumbs: np.ndarray, motion: str = "keyframe", revisit: float = REVISIT
 ) -> np.ndarray:
     """``(n,)`` motion coordinate of grey thumbnails in capture order (``motion`` and
-    ``revisit``: see :class:`ConMax3DView`)."""
+    ``revisit``: see :class:`ConMax3D`)."""
     if motion == "keyframe":
         return keyframe_motion(thumbs, revisit=revisit)
     return step_motion(thumbs).cumulative
@@ -361,12 +365,12 @@ def viewpoint_geometry(
 
     Args:
         thumbs: ``(n, h, w)`` grey thumbnails in input order.
-        order: ``"auto"``, ``"capture"`` or ``"none"`` (see :class:`ConMax3DView`).
+        order: ``"auto"``, ``"capture"`` or ``"none"`` (see :class:`ConMax3D`).
         duplicate: Near-duplicate threshold, a fraction of the median step (0: none).
-        motion: ``"keyframe"`` or ``"steps"`` (see :class:`ConMax3DView`).
+        motion: ``"keyframe"`` or ``"steps"`` (see :class:`ConMax3D`).
         coordinate_of: Computes the motion coordinate of ``thumbs`` (default
             :func:`motion_coordinate` with ``motion``; the selector passes a cached one).
-        index_share: Share of the frame count in the coordinate (see :class:`ConMax3DView`).
+        index_share: Share of the frame count in the coordinate (see :class:`ConMax3D`).
     """
     n = len(thumbs)
     desc = appearance_descriptors(np.asarray(thumbs))

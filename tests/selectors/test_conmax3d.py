@@ -8,8 +8,8 @@ import conmax3d
 from conmax3d.coverage.spread import appearance_descriptors
 from conmax3d.errors import UsageError
 from conmax3d.outputs.write import selection_document
-from conmax3d.selectors.conmax3d_view import (
-    ConMax3DView,
+from conmax3d.selectors.conmax3d import (
+    ConMax3D,
     capped_min_cluster_size,
     is_ordered,
     viewpoint_geometry,
@@ -34,14 +34,14 @@ def test_the_default_name_is_the_view_objective_and_its_former_name_an_alias():
     from conmax3d.registry import SELECTORS
     from conmax3d.selectors.conmax3d_concepts import ConMax3DConcepts
 
-    assert SELECTORS.get("conmax3d") is ConMax3DView
-    assert SELECTORS.get("conmax3d-view") is ConMax3DView
+    assert SELECTORS.get("conmax3d") is ConMax3D
+    assert SELECTORS.get("conmax3d-view") is ConMax3D
     assert SELECTORS.get("conmax3d-concepts") is ConMax3DConcepts
     assert SELECTORS.aliases()["conmax3d-view"] == "conmax3d"
     assert "conmax3d-view" not in SELECTORS.names() and "conmax3d-view" in SELECTORS
     # What ran is named by the selector, whichever name built it.
     assert SELECTORS.create("conmax3d-view").name == "conmax3d"
-    assert ConMax3DView().motion == "keyframe" and ConMax3DConcepts().name == "conmax3d-concepts"
+    assert ConMax3D().motion == "keyframe" and ConMax3DConcepts().name == "conmax3d-concepts"
     assert select.__kwdefaults__["method"] == "conmax3d"
 
 
@@ -103,7 +103,7 @@ def test_view_weight_zero_is_concepts_with_the_cap(synthetic_scene, tmp_path):
     a = conmax3d.select(
         synthetic_scene,
         3,
-        method=ConMax3DView(view=0.0, duplicate=0.0, **params),
+        method=ConMax3D(view=0.0, duplicate=0.0, **params),
         cache_dir=tmp_path,
     )
     b = conmax3d.select(
@@ -119,7 +119,7 @@ def test_view_weight_zero_is_concepts_with_the_cap(synthetic_scene, tmp_path):
 def test_a_cycled_stretch_adds_no_motion_weight_or_segment_with_revisits():
     # Three frames 2 px apart (a stretch spanning 4 px of 48, past the keyframe reset)
     # cycled through six times after frame 14, as the bench's pause variant does.
-    from conmax3d.selectors.conmax3d_view import motion_coordinate
+    from conmax3d.selectors.conmax3d import motion_coordinate
     from conmax3d.selectors.motion import motion_segments
 
     t = _walk(30)
@@ -148,14 +148,14 @@ def test_a_cycled_stretch_adds_no_motion_weight_or_segment_with_revisits():
         seg_of[seg] = g
     assert len(np.unique(seg_of[12:33])) <= 2
     with pytest.raises(UsageError, match="revisit"):
-        ConMax3DView(revisit=-0.1)
+        ConMax3D(revisit=-0.1)
 
 
 def test_bad_parameters_are_one_line_errors():
     with pytest.raises(UsageError, match="order"):
-        ConMax3DView(order="sideways")
+        ConMax3D(order="sideways")
     with pytest.raises(UsageError, match="view"):
-        ConMax3DView(view=-1.0)
+        ConMax3D(view=-1.0)
 
 
 @pytest.mark.parametrize("spacing", ["segments", "free"])
@@ -169,7 +169,7 @@ def test_spacing_picks_k_distinct_frames_and_segments_spread_them(
     sel = conmax3d.select(
         synthetic_scene,
         4,
-        method=ConMax3DView(spacing=spacing, embedder="color", dims=4),
+        method=ConMax3D(spacing=spacing, embedder="color", dims=4),
         cache_dir=tmp_path,
     )
     assert len(set(sel.indices)) == 4
@@ -206,9 +206,9 @@ def test_segment_cores_keep_the_middle_of_each_segment():
     levels = np.zeros(10, dtype=int)
     assert np.flatnonzero(segment_cores(even, segs, 0.5, levels)).tolist() == [1, 2, 3, 6, 7, 8]
     with pytest.raises(UsageError, match="core"):
-        ConMax3DView(core=0.0)
+        ConMax3D(core=0.0)
     with pytest.raises(UsageError, match="core"):
-        ConMax3DView(core=1.5)
+        ConMax3D(core=1.5)
 
 
 def test_core_takes_each_pick_from_the_middle_of_its_segment(synthetic_scene, tmp_path):
@@ -220,7 +220,7 @@ def test_core_takes_each_pick_from_the_middle_of_its_segment(synthetic_scene, tm
     geo = viewpoint_geometry(
         measure_frames(frames, range(len(frames))).thumbs, order="capture", duplicate=0.25
     )
-    method = ConMax3DView(order="capture", core=0.3, quality=False, embedder="color", dims=4)
+    method = ConMax3D(order="capture", core=0.3, quality=False, embedder="color", dims=4)
     sel = conmax3d.select(synthetic_scene, 4, method=method, cache_dir=tmp_path)
     segs = motion_segments(geo.from_first(), 4)
     keep = segment_cores(geo.from_first(), segs, 0.3)
@@ -278,7 +278,7 @@ def test_a_cold_run_decodes_each_frame_once(synthetic_scene, tmp_path, monkeypat
 
 
 def test_order_detection_on_a_sample_of_a_long_capture(monkeypatch):
-    import conmax3d.selectors.conmax3d_view as view
+    import conmax3d.selectors.conmax3d as view
 
     t = _walk(60)
     desc = appearance_descriptors(t)
@@ -314,8 +314,8 @@ def test_index_share_spaces_the_segments_by_frame_count():
     sizes = [len([i for i in s if not 15 < i <= 30]) for s in segs]  # moving frames
     assert max(sizes) - min(sizes) <= 1
     with pytest.raises(UsageError, match="index_share"):
-        ConMax3DView(index_share=1.5)
-    from conmax3d.selectors.conmax3d_view import _distance_name
+        ConMax3D(index_share=1.5)
+    from conmax3d.selectors.conmax3d import _distance_name
 
     assert _distance_name(True, "keyframe", 0.0) == "keyframe image motion"
     assert (
