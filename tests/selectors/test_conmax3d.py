@@ -45,6 +45,12 @@ def test_the_default_name_is_the_view_objective_and_its_former_name_an_alias():
     assert select.__kwdefaults__["method"] == "conmax3d"
 
 
+def test_the_import_the_readme_showed_still_gives_the_default():
+    from conmax3d.selectors.conmax3d_view import ConMax3DView
+
+    assert ConMax3DView is ConMax3D
+
+
 def test_capped_min_cluster_size():
     assert capped_min_cluster_size(20, 16) == 5
     assert capped_min_cluster_size(60, 16) == 15
