@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
-    from conmax3d.bench.harness.summarize import RunResult
+    from conmax3d.bench.harness.results import RunResult
 
 
 def phase_means(

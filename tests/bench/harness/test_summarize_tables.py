@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conmax3d.bench.harness.summarize import aggregate, collect, summarize
+from conmax3d.bench.harness.results import aggregate, collect
+from conmax3d.bench.harness.summarize import summarize
 from conmax3d.errors import InputError
 
 
