@@ -7,7 +7,8 @@ embedder runs.
 
 from conmax3d.features.embedders.base import Embedder, l2_normalize
 from conmax3d.features.embedders.color import ColorEmbedder
-from conmax3d.features.embedders.efficientnet import EfficientNetEmbedder, load_efficientnet_lite0
+from conmax3d.features.embedders.efficientnet import EfficientNetEmbedder
+from conmax3d.features.embedders.lite0_weights import load_efficientnet_lite0
 
 __all__ = [
     "ColorEmbedder",
