@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
-    from conmax3d.features.segments import SegmentTable
+    from conmax3d.features.segment_table import SegmentTable
     from conmax3d.sources.base import FrameSet
 
 

@@ -44,7 +44,7 @@ def concept_elements(
         seg_label: ``(S,)`` concept of each segment (``-1``: outlier, ignored).
         bits: ``uint8 (S, ceil(n_pix / 8))`` segment masks at the bitmap resolution, each
             row ``np.packbits`` of the flattened mask
-            (:func:`conmax3d.features.segments.pack_bitmaps`).
+            (:func:`conmax3d.features.segment_table.pack_bitmaps`).
         n_pix: Cells of one bitmap (``h * w``).
         n_frames: Number of frames.
 

@@ -16,7 +16,7 @@ import numpy as np
 from conmax3d.coverage.coverage import element_dtype
 
 if TYPE_CHECKING:
-    from conmax3d.features.segments import SegmentTable
+    from conmax3d.features.segment_table import SegmentTable
 
 
 @dataclass

@@ -16,9 +16,15 @@ from typing import Any
 
 import numpy as np
 
-from conmax3d.cache import Cache
+from conmax3d.cache import Cache, cached
 from conmax3d.features.embedders.base import Embedder
 from conmax3d.features.masks import mask_boxes
+from conmax3d.features.segment_table import (
+    downsample_image,
+    downsample_masks,
+    pack_bitmaps,
+    unpack_bitmaps,
+)
 from conmax3d.features.segmenters.base import Segmenter
 from conmax3d.sources.base import FrameSet
 
@@ -52,6 +58,72 @@ class FrameShared:
     measure_side: int | None = None
 
 
+class LazyFrame:
+    """Decodes frame ``i`` on first use only, so that cache hits decode nothing."""
+
+    def __init__(self, frames: FrameSet, index: int, timings: dict[str, float]) -> None:
+        self.frames, self.index, self.timings = frames, index, timings
+        self._image: np.ndarray | None = None
+
+    @property
+    def decoded(self) -> bool:
+        """Whether the frame was decoded (some cache entry was missing)."""
+        return self._image is not None
+
+    def get(self) -> np.ndarray:
+        if self._image is None:
+            t0 = time.perf_counter()
+            self._image = self.frames.load(self.index)
+            self.timings["decode"] += time.perf_counter() - t0
+        return self._image
+
+
+def frame_segments(
+    frames: FrameSet,
+    i: int,
+    segmenter: Segmenter,
+    embedder: Embedder,
+    hw: tuple[int, int],
+    seg_key: dict[str, Any],
+    emb_key: dict[str, Any],
+    cache: Cache | None,
+    t: dict[str, float],
+    image: LazyFrame | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Masks ``(n, H, W)``, thumbnail and embeddings of frame ``i``, through the cache.
+
+    ``image`` is the frame, decoded on first use (default: a new one).
+    """
+    h = frames.content_hash(i)
+    image = LazyFrame(frames, i, t) if image is None else image
+
+    def run_segment() -> dict[str, np.ndarray]:
+        img = image.get()
+        t0 = time.perf_counter()
+        masks = segmenter.segment(img)
+        t["segment"] += time.perf_counter() - t0
+        return {
+            "packed": pack_bitmaps(masks),
+            "shape": np.array(masks.shape, dtype=np.int64),
+            "thumb": downsample_image(img, hw),
+        }
+
+    seg = cached(cache, "masks", {**seg_key, "frame": h}, run_segment)
+    shape = tuple(int(v) for v in seg["shape"])
+    masks = unpack_bitmaps(seg["packed"], (shape[1], shape[2]))
+    thumb = seg["thumb"] if seg["thumb"].shape[:2] == hw else downsample_image(image.get(), hw)
+
+    def run_embed() -> dict[str, np.ndarray]:
+        img = image.get()
+        t0 = time.perf_counter()
+        emb = embedder.embed(img, masks) if masks.shape[0] else np.zeros((0, 1), np.float32)
+        t["embed"] += time.perf_counter() - t0
+        return {"embeddings": np.asarray(emb, dtype=np.float32)}
+
+    emb = cached(cache, "embeddings", {**emb_key, "frame": h}, run_embed)["embeddings"]
+    return masks, thumb, emb
+
+
 def frame_task(shared: FrameShared, i: int) -> dict[str, Any]:
     """Decode, segment and embed frame ``i`` through the cache; its compact arrays.
 
@@ -61,12 +133,6 @@ def frame_task(shared: FrameShared, i: int) -> dict[str, Any]:
         cache ``hits`` and ``misses`` of this frame.
     """
     from conmax3d.features.frame_quality import has_measures, store_measures
-    from conmax3d.features.segments import (
-        LazyFrame,
-        downsample_masks,
-        frame_segments,
-        pack_bitmaps,
-    )
 
     t = {"decode": 0.0, "segment": 0.0, "embed": 0.0}
     cache = shared.cache

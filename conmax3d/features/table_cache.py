@@ -1,7 +1,7 @@
 """The assembled segment table of a frame set as one cache entry.
 
 A warm run with another ``k`` (or another HDBSCAN or selection parameter) needs the whole
-:class:`~conmax3d.features.segments.SegmentTable`; reading it from the per-frame entries
+:class:`~conmax3d.features.segment_table.SegmentTable`; reading it from the per-frame entries
 means unpacking every frame's full-resolution masks and downsampling them again. This
 entry holds the table itself (bitmaps bit-packed), keyed by what it depends on: the
 embeddings' key (segmenter, embedder, working size), the bitmap size and the content
@@ -13,12 +13,10 @@ frame, a removed one or another order misses here and is rebuilt from them.
 from __future__ import annotations
 
 import hashlib
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from conmax3d.cache import Cache
-
-if TYPE_CHECKING:
-    from conmax3d.features.segments import SegmentTable
+from conmax3d.features.segment_table import SegmentTable
 
 NAMESPACE = "segment_table"
 _VERSION = 1
@@ -32,8 +30,6 @@ def table_key(emb_key: dict[str, Any], hw: tuple[int, int], hashes: list[str]) -
 
 def load_table(cache: Cache | None, key: dict[str, Any]) -> SegmentTable | None:
     """The cached table, or None (no cache, no entry, or an entry of another shape)."""
-    from conmax3d.features.segments import SegmentTable
-
     if cache is None:
         return None
     z = cache.load(NAMESPACE, key)

@@ -29,7 +29,7 @@ from conmax3d.selectors.base import Pick, SelectContext, SelectionResult
 from conmax3d.selectors.greedy import farthest_fill, greedy_after
 
 if TYPE_CHECKING:
-    from conmax3d.features.segments import SegmentTable
+    from conmax3d.features.segment_table import SegmentTable
     from conmax3d.sources.base import FrameSet
 
 log = logging.getLogger(__name__)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from conmax3d.coverage.coverage import concept_elements, new_concepts, utility
-from conmax3d.features.segments import (
+from conmax3d.features.segment_table import (
     SegmentTable,
     downsample_masks,
     pack_bitmaps,

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from conmax3d.features.segments import _TableBuilder, pack_bitmaps
+from conmax3d.features.segment_table import TableBuilder, pack_bitmaps
 
 
 def frame_result(rng, m, hw, dims=5):
@@ -24,7 +24,7 @@ def test_builder_in_any_arrival_order_equals_concatenation(seed):
     # few segments first, then many (the capacity grows), and frames with none
     counts = [1, 0, 2, *rng.integers(0, 9, n - 3).tolist()]
     results = [frame_result(rng, int(m), hw) for m in counts]
-    b = _TableBuilder(n, hw)
+    b = TableBuilder(n, hw)
     for i in rng.permutation(n):
         b.add(int(i), results[int(i)])
     t = b.finish()
@@ -39,7 +39,7 @@ def test_builder_in_any_arrival_order_equals_concatenation(seed):
 
 def test_builder_without_segments_and_with_a_missing_frame():
     rng = np.random.default_rng(0)
-    b = _TableBuilder(2, (2, 2))
+    b = TableBuilder(2, (2, 2))
     b.add(0, frame_result(rng, 0, (2, 2)))
     with pytest.raises(RuntimeError, match="missing"):
         b.finish()
@@ -56,7 +56,7 @@ def test_pack_no_mask():
     ("shape", "hw"), [((5, 378, 504), (94, 126)), ((3, 37, 50), (9, 5)), ((2, 600, 20), (2, 1))]
 )
 def test_downsample_masks_matches_the_cell_mean(shape, hw):
-    from conmax3d.features.segments import downsample_masks
+    from conmax3d.features.segment_table import downsample_masks
 
     rng = np.random.default_rng(shape[1])
     masks = rng.random(shape) < rng.random((shape[0], 1, 1))
