@@ -12,20 +12,22 @@ from __future__ import annotations
 import logging
 import os
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 from conmax3d.errors import InputError
-
-if TYPE_CHECKING:
-    from conmax3d.outputs.selection import Selection
+from conmax3d.sources.base import FrameSet
 
 log = logging.getLogger(__name__)
 
 
 def write_sfm_model(
-    sel: Selection, folder: Path, *, cache_dir: str | os.PathLike[str] | None = None
+    picks: FrameSet, folder: Path, *, cache_dir: str | os.PathLike[str] | None = None
 ) -> list[str]:
-    """Run SfM on the picks and write ``folder/sparse/0``; return the picks not registered.
+    """Run SfM on the picked frames and write ``folder/sparse/0`` (``folder/images`` holds
+    the picks' files).
+
+    Returns:
+        The warnings for selection.json: one naming the picks that did not register, or
+        none (also logged).
 
     Raises:
         InputError: pycolmap is not installed.
@@ -39,7 +41,6 @@ def write_sfm_model(
     from conmax3d.selectors.sfm import SfMOptions, run_sfm, sfm_workspace_key, workspace_for
     from conmax3d.sources.colmap import quiet_colmap, restrict_model
 
-    picks = sel.frames.subset(sel.indices)
     opts = SfMOptions()
     root = None if cache_dir is None else Path(cache_dir)
     workspace, tmp = workspace_for(sfm_workspace_key(picks, opts), root, None)
@@ -75,5 +76,5 @@ def write_sfm_model(
             f"sparse/0: {', '.join(missing[:10])}{' ...' if len(missing) > 10 else ''}"
         )
         log.warning("%s", msg)
-        sel.warnings.append(msg)
-    return missing
+        return [msg]
+    return []

@@ -7,7 +7,7 @@ import pytest
 import conmax3d
 from conmax3d.coverage.spread import appearance_descriptors
 from conmax3d.errors import UsageError
-from conmax3d.outputs.write import selection_document
+from conmax3d.outputs.selection import selection_document
 from conmax3d.selectors.conmax3d import (
     ConMax3D,
     capped_min_cluster_size,

@@ -303,7 +303,7 @@ def run_bench(
     from conmax3d.bench.harness.scenes import build_bench_scene
     from conmax3d.bench.harness.train_folder import build_from_folder
     from conmax3d.bench.splat.base import BACKENDS
-    from conmax3d.outputs.write import selection_document
+    from conmax3d.outputs.selection import selection_document
     from conmax3d.pipeline.select import select
     from conmax3d.registry import SELECTORS
 
