@@ -39,7 +39,7 @@ def write_sfm_model(
     from PIL import Image
 
     from conmax3d.selectors.sfm import SfMOptions, run_sfm, sfm_workspace_key, workspace_for
-    from conmax3d.sources.colmap import quiet_colmap, restrict_model
+    from conmax3d.sources.colmap_model import quiet_colmap, restrict_model
 
     opts = SfMOptions()
     root = None if cache_dir is None else Path(cache_dir)

@@ -46,7 +46,7 @@ from conmax3d.selectors.sfm import (
     workspace_for,
 )
 from conmax3d.selectors.windows import evenly_spaced
-from conmax3d.sources.colmap import COLMAP_READ_ERRORS
+from conmax3d.sources.colmap_model import COLMAP_READ_ERRORS
 
 #: A model that cannot be read makes pcm run SfM on the frames instead (with a warning).
 MODEL_ERRORS: tuple[type[BaseException], ...] = (InputError, *COLMAP_READ_ERRORS)

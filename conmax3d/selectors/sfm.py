@@ -37,7 +37,7 @@ import numpy as np
 
 from conmax3d.cache import key_digest
 from conmax3d.progress import ProgressCallback, no_progress, track
-from conmax3d.sources.colmap import quiet_colmap, read_model
+from conmax3d.sources.colmap_model import quiet_colmap, read_model
 
 if TYPE_CHECKING:
     from conmax3d.sources.base import FrameSet

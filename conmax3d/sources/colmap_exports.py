@@ -15,7 +15,7 @@ train/val/test lists are those of :func:`conmax3d.sources.nerfstudio.write_trans
 ``poses_bounds.npy`` follows LLFF's ``imgs2poses``: each pick's pose in LLFF's ``[down,
 right, back]`` columns, ``hwf`` its camera's height, width and focal length at the model's
 resolution, and near/far the 0.1 and 99.9 percentiles of the depths of the points it
-observes (:func:`conmax3d.sources.colmap.point_depth_bounds`); rows in sorted-name order,
+observes (:func:`conmax3d.sources.colmap_model.point_depth_bounds`); rows in sorted-name order,
 by :func:`conmax3d.sources.llff.write_poses_bounds`.
 """
 
@@ -31,7 +31,7 @@ import numpy as np
 
 from conmax3d.errors import InputError
 from conmax3d.sources.base import FrameSet
-from conmax3d.sources.colmap import (
+from conmax3d.sources.colmap_model import (
     image_c2w,
     model_image_names,
     point_depth_bounds,

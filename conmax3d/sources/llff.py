@@ -24,6 +24,7 @@ from conmax3d.errors import InputError
 from conmax3d.progress import ProgressCallback
 from conmax3d.registry import SOURCES
 from conmax3d.sources.base import Cameras, Exporter, FrameRecord, FrameSet
+from conmax3d.sources.colmap_model import export_sparse
 from conmax3d.sources.imageio import read_rgb
 from conmax3d.sources.images import check_long_side, scan_images
 from conmax3d.sources.scene import (
@@ -171,8 +172,6 @@ def open_llff(
 
 def llff_exporters(sparse: Path | None) -> dict[str, Exporter]:
     """LLFF's own export, plus COLMAP's when the scene's ``sparse/0`` has poses."""
-    from conmax3d.sources.colmap import export_sparse
-
     out: dict[str, Exporter] = {"llff": export_poses_bounds}
     if has_colmap_images(sparse):
         out["colmap"] = export_sparse

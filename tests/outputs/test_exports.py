@@ -17,7 +17,8 @@ from PIL import Image
 
 import conmax3d
 from conmax3d.errors import InputError
-from conmax3d.sources.colmap import open_colmap, read_model
+from conmax3d.sources.colmap import open_colmap
+from conmax3d.sources.colmap_model import read_model
 from conmax3d.sources.llff import llff_to_opencv, open_llff
 
 

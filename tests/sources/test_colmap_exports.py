@@ -13,8 +13,9 @@ import numpy as np
 import pytest
 
 import conmax3d
-from conmax3d.sources.colmap import image_c2w, open_colmap, point_depth_bounds, read_model
+from conmax3d.sources.colmap import open_colmap
 from conmax3d.sources.colmap_exports import APPLIED_TRANSFORM
+from conmax3d.sources.colmap_model import image_c2w, point_depth_bounds, read_model
 from conmax3d.sources.llff import open_llff
 from conmax3d.sources.nerfstudio import open_nerfstudio
 

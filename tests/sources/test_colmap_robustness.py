@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from conmax3d.errors import InputError
-from conmax3d.sources.colmap import check_model_files, quiet_colmap, read_model
+from conmax3d.sources.colmap_model import check_model_files, quiet_colmap, read_model
 from tests.pipeline.test_bad_input_corpus import colmap_scene
 
 

@@ -117,7 +117,7 @@ def triangulate_known_poses(
         match_features,
         reuse_workspace,
     )
-    from conmax3d.sources.colmap import quiet_colmap
+    from conmax3d.sources.colmap_model import quiet_colmap
 
     cams = _cameras(frames)
     cached = reuse_workspace(workspace, TRIANGULATION_VERSION)

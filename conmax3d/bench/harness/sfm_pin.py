@@ -61,7 +61,7 @@ def _quat_wxyz(R: np.ndarray) -> np.ndarray:
 
 def model_arrays(model_dir: Path) -> dict[str, np.ndarray]:
     """The arrays of a pin, read from a COLMAP model folder (registered images only)."""
-    from conmax3d.sources.colmap import image_w2c, read_model
+    from conmax3d.sources.colmap_model import image_w2c, read_model
 
     rec = read_model(model_dir)
     cam_ids = sorted(rec.cameras)

@@ -91,7 +91,7 @@ def sfm_cameras(
     import pycolmap
 
     from conmax3d.selectors.sfm import _image_names
-    from conmax3d.sources.colmap import image_c2w
+    from conmax3d.sources.colmap_model import image_c2w
 
     rec = pycolmap.Reconstruction(str(model_dir))
     index = {name: i for i, name in enumerate(_image_names(n_frames))}
