@@ -86,20 +86,79 @@ class Selection:
         sfm: bool = False,
         cache_dir: str | os.PathLike[str] | None = None,
     ) -> Path:
-        """Write selection.json, images/, image_list.txt and format extras into ``out``.
+        """Write selection.json, images/, image_list.txt and format extras into ``out``,
+        atomically, and return ``out``.
 
-        See :func:`write_selection`.
+        Args:
+            out: Output folder: new, empty, or (with ``overwrite``) a previous conmax3d output.
+            link: Symlink the images instead of copying them.
+            overwrite: Replace a previous conmax3d output (never anything else).
+            finish: Called with the temporary folder once everything is written and before it
+                is moved into place (the CLI writes the report there), so that an interruption
+                at any point leaves either the old ``out`` or the complete new one.
+            export: The format to write (nerfstudio, colmap, llff) or "all"; None: every
+                format the input can be exported as (docs/exports.md).
+            sfm: Build ``sparse/0`` with the project's SfM on the picks (for an input without
+                a COLMAP model); the picks that do not register are added to the warnings.
+            cache_dir: Cache root for the SfM workspace (None: a temporary folder).
+
+        Raises:
+            InputError: ``out`` is not empty (without ``overwrite``), is not a previous output,
+                is, contains or lies inside the input, or cannot be written.
         """
-        return write_selection(
-            self,
-            Path(out),
-            link=link,
-            overwrite=overwrite,
-            finish=finish,
-            export=export,
-            sfm=sfm,
-            cache_dir=cache_dir,
-        )
+        out = Path(out)
+        _check_destination(out, self, overwrite)
+        formats = export_formats(self.frames, export, sfm)
+        dest = out.resolve()
+        try:
+            tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}.", suffix=".tmp", dir=dest.parent))
+        except OSError as exc:
+            raise InputError(f"cannot write output folder {out}: {exc.strerror or exc}") from None
+        try:
+            # mkdtemp makes a private (0700) folder; the output follows the umask like mkdir.
+            os.chmod(tmp, 0o777 & ~umask())
+            images = tmp / "images"
+            images.mkdir()
+            for i in self.indices:
+                src = _export_source(self, i)
+                dst = images / self.frames.records[i].name
+                if link:
+                    dst.symlink_to(src.resolve())
+                else:
+                    shutil.copy2(src, dst)
+            (tmp / "image_list.txt").write_text("".join(n + "\n" for n in self.names))
+            if sfm and "colmap" in formats:
+                from conmax3d.outputs.model import write_sfm_model
+
+                formats = [f for f in formats if f != "colmap"]
+                self.warnings += write_sfm_model(
+                    self.frames.subset(self.indices), tmp, cache_dir=cache_dir
+                )
+            self.frames.export(self.indices, tmp, formats)
+            if self.result.artifacts:
+                (tmp / "artifacts").mkdir()
+                arrays = self.result.artifacts
+                path = tmp / "artifacts" / f"{self.result.method}.npz"
+                save_npz(path, arrays)
+            (tmp / "selection.json").write_text(json.dumps(self.to_dict(), indent=2) + "\n")
+            if finish is not None:
+                finish(tmp)
+            if dest.exists():
+                # Checked again: only an empty folder or a previous output is replaced.
+                check_output_folder(dest, overwrite=overwrite, source=self.frames.root)
+                trash = dest.parent / f".{dest.name}.old-{os.getpid()}"
+                os.replace(dest, trash)
+                os.replace(tmp, dest)
+                shutil.rmtree(trash, ignore_errors=True)
+            else:
+                os.replace(tmp, dest)
+        except OSError as exc:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise InputError(f"cannot write output folder {out}: {exc.strerror or exc}") from None
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        return out
 
 
 def selection_document(sel: Selection) -> dict[str, Any]:
@@ -187,88 +246,3 @@ def _export_source(sel: Selection, index: int) -> Path:
     r = sel.frames.records[index]
     # Video frames only exist as the extracted files; image inputs are copied as given.
     return r.path if r.frame_number is not None else r.source_path
-
-
-def write_selection(
-    sel: Selection,
-    out: Path,
-    *,
-    link: bool = False,
-    overwrite: bool = False,
-    finish: Callable[[Path], object] | None = None,
-    export: str | None = None,
-    sfm: bool = False,
-    cache_dir: str | os.PathLike[str] | None = None,
-) -> Path:
-    """Write the selection into ``out`` atomically and return ``out``.
-
-    Args:
-        sel: The selection.
-        out: Output folder: new, empty, or (with ``overwrite``) a previous conmax3d output.
-        link: Symlink the images instead of copying them.
-        overwrite: Replace a previous conmax3d output (never anything else).
-        finish: Called with the temporary folder once everything is written and before it
-            is moved into place (the CLI writes the report there), so that an interruption
-            at any point leaves either the old ``out`` or the complete new one.
-        export: The format to write (nerfstudio, colmap, llff) or "all"; None: every
-            format the input can be exported as (docs/exports.md).
-        sfm: Build ``sparse/0`` with the project's SfM on the picks (for an input without
-            a COLMAP model); the picks that do not register are added to the warnings.
-        cache_dir: Cache root for the SfM workspace (None: a temporary folder).
-
-    Raises:
-        InputError: ``out`` is not empty (without ``overwrite``), is not a previous output,
-            is, contains or lies inside the input, or cannot be written.
-    """
-    _check_destination(out, sel, overwrite)
-    formats = export_formats(sel.frames, export, sfm)
-    dest = out.resolve()
-    try:
-        tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}.", suffix=".tmp", dir=dest.parent))
-    except OSError as exc:
-        raise InputError(f"cannot write output folder {out}: {exc.strerror or exc}") from None
-    try:
-        # mkdtemp makes a private (0700) folder; the output follows the umask like mkdir.
-        os.chmod(tmp, 0o777 & ~umask())
-        images = tmp / "images"
-        images.mkdir()
-        for i in sel.indices:
-            src = _export_source(sel, i)
-            dst = images / sel.frames.records[i].name
-            if link:
-                dst.symlink_to(src.resolve())
-            else:
-                shutil.copy2(src, dst)
-        (tmp / "image_list.txt").write_text("".join(n + "\n" for n in sel.names))
-        if sfm and "colmap" in formats:
-            from conmax3d.outputs.model import write_sfm_model
-
-            formats = [f for f in formats if f != "colmap"]
-            sel.warnings += write_sfm_model(
-                sel.frames.subset(sel.indices), tmp, cache_dir=cache_dir
-            )
-        sel.frames.export(sel.indices, tmp, formats)
-        if sel.result.artifacts:
-            (tmp / "artifacts").mkdir()
-            arrays = sel.result.artifacts
-            path = tmp / "artifacts" / f"{sel.result.method}.npz"
-            save_npz(path, arrays)
-        (tmp / "selection.json").write_text(json.dumps(sel.to_dict(), indent=2) + "\n")
-        if finish is not None:
-            finish(tmp)
-        if dest.exists():
-            # Checked again: only an empty folder or a previous output is replaced.
-            check_output_folder(dest, overwrite=overwrite, source=sel.frames.root)
-            trash = dest.parent / f".{dest.name}.old-{os.getpid()}"
-            os.replace(dest, trash)
-            os.replace(tmp, dest)
-            shutil.rmtree(trash, ignore_errors=True)
-        else:
-            os.replace(tmp, dest)
-    except OSError as exc:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise InputError(f"cannot write output folder {out}: {exc.strerror or exc}") from None
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return out

@@ -1,9 +1,9 @@
 """The output folder's rules and writers: what it may hold, the formats written into it,
 the checks that refuse an output that would lose data, and the JSON and npz encoders.
 
-A selection is written with these by :meth:`conmax3d.outputs.selection.Selection.save`
-(:func:`conmax3d.outputs.selection.write_selection`); nothing here needs the selection
-itself, so the checks also run before any selection work (the CLI, the pipeline).
+A selection is written with these by :meth:`conmax3d.outputs.selection.Selection.save`;
+nothing here needs the selection itself, so the checks also run before any selection work
+(the CLI, the pipeline).
 """
 
 from __future__ import annotations
@@ -67,7 +67,7 @@ def export_formats(frames: FrameSet, export: str | None, sfm: bool) -> list[str]
 
     It depends only on the opened input, so :func:`conmax3d.pipeline.select` calls it
     before any selection work, and
-    :func:`~conmax3d.outputs.selection.write_selection` again before writing.
+    :meth:`~conmax3d.outputs.selection.Selection.save` again before writing.
 
     Raises:
         InputError: A format the input cannot be exported as.
