@@ -1,405 +1,396 @@
-"""ConMax3D: pick the frames that together cover the most concept pixels.
+"""``conmax3d``, the default: concept coverage plus pose-free viewpoint spread and quality.
 
-Segment every frame, embed every segment, cluster the embeddings into concepts, then
-greedily maximise the coverage of (concept, pixel) pairs (see :mod:`.coverage`). Poses
-are never used. Registered as ``conmax3d-concepts`` (the default ``conmax3d`` until
-2026-12-16; the default is now its viewpoint variant, :mod:`.conmax3d_view`), with the
-variants ``conmax3d-paper`` and ``conmax3d-spread``.
+Registered as ``conmax3d`` since 2026-12-16 (``conmax3d-view`` before, still an alias; the
+concept term alone is ``conmax3d-concepts``,
+:class:`conmax3d.selectors.conmax3d_concepts.ConMax3DConcepts`, which this class extends).
+
+The objective is the weighted sum, through the one greedy engine, of
+
+* ``concepts``: the ConMax3D concept-pixel coverage (normalised to 1 for the pool);
+* ``viewpoint``: a facility-location term over a viewpoint distance estimated from the
+  images, refined by frame quality (:mod:`conmax3d.coverage.viewpoint`; weight ``view``):
+  every pool frame wants a sharp, well-exposed pick near it in viewpoint;
+
+with at most one pick in each of ``k`` equal-motion segments of the capture (``spacing``;
+without capture order, near-duplicates are grouped instead so that the greedy takes at most
+one frame of each group), and every frame weighted by its share of the motion so that a
+pause (consecutive frames with almost no motion between them) adds no weight. Concepts are
+clustered with ``min_cluster_size = min(N // 4, concept_cap)``
+(:func:`capped_min_cluster_size`), so that a long capture still yields concepts of about
+the size a short one does. Each pick records
+which term gave it the most (``term`` in selection.json). docs/benchmarks.md ("Dense
+captures", the pose-proximity pre-screen) has the measurements behind the defaults.
 """
 
 from __future__ import annotations
 
-import logging
 import time
-from dataclasses import MISSING, asdict, dataclass, field, fields
-from typing import TYPE_CHECKING, Any
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
-from conmax3d.concepts.cached import cached_concepts
-from conmax3d.concepts.hdbscan import REDUCTIONS
-from conmax3d.coverage.artifacts import segment_artifacts
-from conmax3d.coverage.coverage import concept_elements, new_concepts
-from conmax3d.coverage.objective import Term, combine_terms, concept_terms, term_gains
+from conmax3d.cache import cached
+from conmax3d.coverage.objective import Term
 from conmax3d.coverage.spread import appearance_descriptors
-from conmax3d.coverage.views import view_curve
+from conmax3d.coverage.viewpoint import (
+    appearance_distances,
+    blend_with_index,
+    duplicate_groups,
+    frame_weights,
+    motion_distances,
+    path_duplicate_groups,
+    path_elements,
+    path_frame_weights,
+    path_neighbours,
+    path_steps,
+    quality_levels,
+    quantile_unit,
+    viewpoint_elements,
+)
 from conmax3d.errors import check_choice, check_float, check_int
-from conmax3d.registry import EMBEDDERS, SEGMENTERS, SELECTORS
-from conmax3d.selectors.base import Pick, SelectContext, SelectionResult
-from conmax3d.selectors.greedy import farthest_fill, greedy_after
+from conmax3d.features.frame_quality import measure_frames, pool_digest, relative_quality
+from conmax3d.features.motion import keyframe_motion, step_motion
+from conmax3d.registry import SELECTORS
+from conmax3d.selectors.base import SelectContext
+from conmax3d.selectors.conmax3d_concepts import ConMax3DConcepts, ExtraTerms
+from conmax3d.selectors.motion import motion_segments, segment_cores
 
 if TYPE_CHECKING:
-    from conmax3d.features.segments import SegmentTable
     from conmax3d.sources.base import FrameSet
 
-log = logging.getLogger(__name__)
+ORDERS = ("auto", "capture", "none")
+SPACINGS = ("segments", "free")
+MOTIONS = ("keyframe", "steps")
 
-OUTLIER_RULES = ("discard", "singleton")
+#: A set is in capture order when consecutive frames are this much closer than any two.
+ORDER_RATIO = 0.8
+
+#: Frames whose viewpoint neighbours set the reference for relative quality.
+QUALITY_NEIGHBOURS = 9
+
+#: A frame within this fraction of the keyframe reset of a recent frame repeats it
+#: (:func:`conmax3d.features.motion.keyframe_motion`): 0.005 thumbnail long sides, under a
+#: pixel of the 128-pixel thumbnail. A re-encoded noisy copy of a frame is about 1e-4 from
+#: it; bonsai's closest consecutive photos 0.007 (docs/benchmarks.md, "Revisits").
+REVISIT = 0.1
+
+#: Version of the cached motion coordinate (bump when the motion estimate changes).
+MOTION_VERSION = 1
+
+#: Above this many frames, :func:`is_ordered` takes its median over the pairs of this many
+#: evenly spaced frames (all ``N**2 / 2`` pairs would be 117 MB at 5,400 frames).
+ORDER_SAMPLE = 2048
 
 
+def capped_min_cluster_size(n_frames: int, cap: int) -> int:
+    """``max(2, min(n_frames // 4, cap))``: the paper's rule up to ``cap`` frames."""
+    return max(2, min(n_frames // 4, cap))
+
+
+def is_ordered(descriptors: np.ndarray) -> bool:
+    """Whether the frames' order follows the camera path: consecutive frames are closer in
+    appearance than :data:`ORDER_RATIO` times the median distance between any two frames
+    (a shuffled set has a ratio near 1; bonsai's walk-around photos 0.58, 7 degrees apart).
+    Above :data:`ORDER_SAMPLE` frames, both medians come from that many evenly spaced
+    frames' pairs and every consecutive pair, so memory stays linear in ``N``."""
+    n = len(descriptors)
+    if n < 3:
+        return True
+    d = np.asarray(descriptors, dtype=np.float64)
+    ncc = np.einsum("ij,ij->i", d[:-1], d[1:])
+    consecutive = float(np.median(np.sqrt(np.clip(2.0 - 2.0 * ncc, 0.0, None))))
+    sample = d if n <= ORDER_SAMPLE else d[np.linspace(0, n - 1, ORDER_SAMPLE).round().astype(int)]
+    dist = appearance_distances(sample)
+    return consecutive < ORDER_RATIO * float(np.median(dist[np.triu_indices(len(sample), 1)]))
+
+
+@SELECTORS.register("conmax3d")
 @dataclass
-class ExtraTerms:
-    """Terms a variant adds to the concept objective, and the picks they allow.
+class ConMax3D(ConMax3DConcepts):
+    """The default: concept coverage plus pose-free viewpoint spread, frame quality and
+    near-duplicate suppression.
 
     Attributes:
-        terms: The added terms (items indexed by frame, as the concept items).
-        groups: ``(N,)`` group of each frame, at most one pick per group (near-duplicates),
-            or None.
-        candidates: Frames the constrained picks may take (a subset of the pool), or None
-            for the whole pool.
-        stats: Numbers for ``selection.json``'s stats.
-        timings: Seconds per stage.
+        view: Weight of the ``viewpoint`` term against the concept term (both 1 for the
+            whole pool).
+        order: ``"capture"``: the input order is the capture path and the viewpoint
+            distance is the cumulative image motion; ``"none"``: an unordered set, the
+            distance is the appearance distance of grey thumbnails; ``"auto"``: capture
+            order when consecutive frames look alike (:func:`is_ordered`).
+        quality: Whether frame quality (blur, exposure) refines the viewpoint term.
+        duplicate: Frames closer than this fraction of the median step between
+            neighbours are near-duplicates (0: none).
+        concept_cap: Largest HDBSCAN ``min_cluster_size`` (ignored when
+            ``min_cluster_size`` is set).
+        thumb_side: Long side of the grey thumbnails the motion is estimated on.
+        motion: In capture order, how the motion coordinate is measured: ``"keyframe"``,
+            each frame's displacement from a moving reference frame
+            (:func:`conmax3d.features.motion.keyframe_motion`; a jittering or cycling pause
+            adds nothing); ``"steps"``, the running sum of frame-to-frame steps (the
+            variant benchmarked before, which a cycling pause inflates).
+        spacing: ``"segments"``: in capture order, at most one pick in each of ``k``
+            equal-motion segments (:func:`conmax3d.selectors.motion.motion_segments`; a
+            partition matroid, so a still pause, which adds no motion, lies in one segment), the
+            objective choosing the frame of each; ``"free"``: the near-duplicate groups
+            only. Without capture order both are ``"free"``.
+        core: With ``spacing = "segments"`` in capture order, the middle share of each
+            segment's motion extent its pick may come from
+            (:func:`conmax3d.selectors.motion.segment_cores`; 1: anywhere in it), among
+            the segment's frames of its best quality level (with ``quality``; when none of
+            them is in the middle, any of them). Below 1 it keeps the gap between
+            neighbouring picks between ``1 - core`` and ``1 + core`` segment lengths
+            unless the middle holds only worse frames.
+        index_share: In capture order, the share of the frame count in the viewpoint
+            coordinate (:func:`conmax3d.coverage.viewpoint.blend_with_index`; 0: the image
+            motion alone, 1: the count of frames that moved, which is even spacing in
+            capture order with pauses left out).
+        revisit: With ``motion = "keyframe"``, a frame within this fraction of the
+            keyframe reset of one of the 16 frames before its predecessor repeats that
+            frame and adds no motion (:func:`conmax3d.features.motion.keyframe_motion`;
+            0: off). A held stretch of photos a few degrees apart, cycled through, then
+            adds nothing either; before, it added about one step per frame.
     """
 
-    terms: list[Term]
-    groups: np.ndarray | None = None
-    candidates: list[int] | None = None
-    stats: dict[str, Any] = field(default_factory=dict)
-    timings: dict[str, float] = field(default_factory=dict)
+    view: float = 1.0
+    order: str = "auto"
+    quality: bool = True
+    duplicate: float = 0.25
+    concept_cap: int = 16
+    thumb_side: int = 128
+    spacing: str = "segments"
+    motion: str = "keyframe"
+    index_share: float = 0.0
+    core: float = 1.0
+    revisit: float = REVISIT
+    name: str = field(default="conmax3d", init=False)
 
+    #: Parameters whose default changed the picks when they were added, with the value that
+    #: keeps the picks of before (bench records made without the parameter were made so).
+    BEFORE_ADDED: ClassVar[dict[str, Any]] = {"revisit": 0.0}
 
-STRATA = ("none", "order")
-FIRST_RULES = ("coverage", "ends")
-
-
-@SELECTORS.register("conmax3d-concepts")
-@dataclass
-class ConMax3D:
-    """Concept coverage alone, pose-free (the default ``conmax3d`` before 2026-12-16).
-
-    Attributes:
-        segmenter: Registered segmenter name.
-        segmenter_params: Its keyword parameters.
-        embedder: Registered embedder name.
-        embedder_params: Its keyword parameters.
-        reduce: Reduction before HDBSCAN (``"pca"`` or ``"none"``).
-        dims: Dimensions kept by the reduction.
-        min_cluster_size: HDBSCAN minimum cluster size (default ``max(2, N // 4)``;
-            ``conmax3d`` caps it at ``concept_cap``).
-        min_samples: HDBSCAN ``min_samples``. Default 3, not scikit-learn's
-            ``min_cluster_size``, which made far more segments outliers
-            (docs/benchmarks.md, "Concept defaults", has the measurements).
-        bitmap_scale: P(i, c) bitmaps are the frame downscaled by this factor.
-        spread: Weight of the pose-free appearance-representation term
-            (:mod:`conmax3d.coverage.spread`); 0, the default, is the paper's objective.
-        sharpness: Weight of the sharpness refinement of concept pixels
-            (:mod:`conmax3d.coverage.quality`); 0 is the paper's objective.
-        outliers: What happens to HDBSCAN's outlier segments: ``"discard"`` (the paper)
-            or ``"singleton"`` (each becomes a concept of its own).
-        strata: ``"none"`` (the paper) or ``"order"``: at most one pick in each of ``k``
-            consecutive windows of the pool in input (capture) order, a partition-matroid
-            constraint on the same objective. It uses the order of the frames, not poses.
-        first: ``"coverage"`` (the paper: the greedy's own first pick, the frame with the
-            most concept pixels) or ``"ends"``: the first and the last pool frames in input
-            order are picked first, then the greedy goes on from them, so that the two ends
-            of the capture path are always in (docs/benchmarks.md, "The first pick").
-    """
-
-    segmenter: str = "felzenszwalb"
-    segmenter_params: dict[str, Any] = field(default_factory=dict)
-    embedder: str = "efficientnet"
-    embedder_params: dict[str, Any] = field(default_factory=dict)
-    reduce: str = "pca"
-    dims: int = 16
-    min_cluster_size: int | None = None
-    min_samples: int | None = 3
-    bitmap_scale: int = 4
-    spread: float = 0.0
-    sharpness: float = 0.0
-    outliers: str = "discard"
-    strata: str = "none"
-    first: str = "coverage"
-    name: str = field(default="conmax3d-concepts", init=False)
+    #: The class as bench records name it (``selector.class`` of a run's settings): its
+    #: module and name when the records were made, kept so that they still match.
+    RECORDED_AS: ClassVar[str] = "conmax3d.selectors.conmax3d_view.ConMax3DView"
 
     def __post_init__(self) -> None:
-        self._drop_foreign_component_defaults()
-        check_choice("reduce", self.reduce, REDUCTIONS)
-        check_int("dims", self.dims, low=1)
-        check_int("bitmap_scale", self.bitmap_scale, low=1)
-        check_float("spread", self.spread, low=0.0)
-        check_float("sharpness", self.sharpness, low=0.0)
-        check_choice("outliers", self.outliers, OUTLIER_RULES)
-        check_choice("strata", self.strata, STRATA)
-        check_choice("first", self.first, FIRST_RULES)
-        if self.min_cluster_size is not None:
-            check_int("min_cluster_size", self.min_cluster_size, low=2)
-        if self.min_samples is not None:
-            check_int("min_samples", self.min_samples, low=1)
-        # Fail on an unknown component now, not after minutes of work.
-        SEGMENTERS.get(self.segmenter)
-        EMBEDDERS.get(self.embedder)
-
-    def _drop_foreign_component_defaults(self) -> None:
-        # A variant's default parameters are meant for its default component: with
-        # `conmax3d-paper --embedder color`, the crop mode would otherwise reach the color
-        # embedder and fail. Parameters the caller gave are kept (and checked by the
-        # component).
-        by_name = {f.name: f for f in fields(self)}
-        for role in ("segmenter", "embedder"):
-            own = by_name[f"{role}_params"]
-            defaults = own.default_factory() if own.default_factory is not MISSING else {}
-            if (
-                defaults
-                and getattr(self, role) != by_name[role].default
-                and getattr(self, f"{role}_params") == defaults
-            ):
-                setattr(self, f"{role}_params", {})
-
-    def params(self) -> dict[str, Any]:
-        p = asdict(self)
-        p.pop("name")
-        return p
+        super().__post_init__()
+        check_float("view", self.view, low=0.0)
+        check_choice("order", self.order, ORDERS)
+        check_float("duplicate", self.duplicate, low=0.0)
+        check_int("concept_cap", self.concept_cap, low=2)
+        check_int("thumb_side", self.thumb_side, low=16)
+        check_choice("spacing", self.spacing, SPACINGS)
+        check_choice("motion", self.motion, MOTIONS)
+        check_float("index_share", self.index_share, low=0.0, high=1.0)
+        check_float("core", self.core, low=0.0, high=1.0, low_open=True)
+        check_float("revisit", self.revisit, low=0.0, high=1.0)
 
     def concept_min_cluster_size(self, n_frames: int) -> int | None:
-        """HDBSCAN's ``min_cluster_size`` for ``n_frames`` (None: the paper's ``N // 4``)."""
-        return self.min_cluster_size
-
-    def extra_terms(self, frames: FrameSet, k: int, ctx: SelectContext) -> ExtraTerms | None:
-        """Objective terms beyond the concept ones (none here; variants add them)."""
-        return None
+        if self.min_cluster_size is not None:
+            return self.min_cluster_size
+        return capped_min_cluster_size(n_frames, self.concept_cap)
 
     def measure_side(self) -> int | None:
-        """Thumbnail side of the frame measures :meth:`extra_terms` reads (None: none), so
-        that the segmenting pass stores them while it has each frame decoded."""
-        return None
+        return self.thumb_side
 
-    def select(self, frames: FrameSet, k: int, ctx: SelectContext) -> SelectionResult:
-        from conmax3d.features.segments import compute_segments
-
-        k = check_int("k", k, low=1)
-        segmenter = SEGMENTERS.create(self.segmenter, **self.segmenter_params)
-        embedder = EMBEDDERS.create(self.embedder, **self.embedder_params)
-        table = compute_segments(
+    def extra_terms(self, frames: FrameSet, k: int, ctx: SelectContext) -> ExtraTerms | None:
+        t0 = time.perf_counter()
+        n = len(frames)
+        pool = ctx.pool_indices(n)
+        m = measure_frames(
             frames,
-            segmenter,
-            embedder,
-            bitmap_scale=self.bitmap_scale,
+            pool,
+            thumb_side=self.thumb_side,
             cache=ctx.cache,
-            progress=ctx.progress,
             executor=ctx.executor,
-            measure_side=self.measure_side(),
+            progress=ctx.progress,
         )
-        timings = dict(table.timings)
-        t0 = time.perf_counter()
-        ctx.progress("concepts", 0, 1)
-        concepts = cached_concepts(
-            ctx.cache,
-            table.embeddings,
-            n_frames=len(frames),
-            min_cluster_size=self.concept_min_cluster_size(len(frames)),
-            min_samples=self.min_samples,
-            reduce=self.reduce,
-            dims=self.dims,
-            seed=ctx.seed,
+        t1 = time.perf_counter()
+        key = {
+            "v": MOTION_VERSION,
+            "motion": self.motion,
+            "revisit": self.revisit,
+            "size": list(frames.size),
+            "thumb_side": self.thumb_side,
+            "frames": pool_digest(frames, pool),
+        }
+
+        def coordinate_of(thumbs: np.ndarray) -> np.ndarray:
+            # The coordinate is sequential (each frame against a reference): the one
+            # per-pool step another k would redo, so it is cached with the pool's frames.
+            return cached(
+                ctx.cache,
+                "view_motion",
+                key,
+                lambda: {"coordinate": motion_coordinate(thumbs, self.motion, self.revisit)},
+            )["coordinate"]
+
+        geo = viewpoint_geometry(
+            m.thumbs,
+            order=self.order,
+            duplicate=self.duplicate,
+            coordinate_of=coordinate_of,
+            index_share=self.index_share,
         )
-        ctx.progress("concepts", 1, 1)
-        timings["concepts"] = time.perf_counter() - t0
-        labels = concepts.labels
-        if self.outliers == "singleton":
-            labels = singleton_outliers(labels)
-        t0 = time.perf_counter()
-        extra = self.extra_terms(frames, k, ctx)
-        if extra is not None:
-            timings.update(extra.timings)
-        result, order = select_by_coverage(
-            table,
-            labels,
-            frames_n=len(frames),
-            k=k,
-            pool=ctx.pool_indices(len(frames)),
-            spread=self.spread,
-            sharpness=self.sharpness,
-            strata=k if self.strata == "order" else 0,
-            first=self.first,
-            extra=extra,
+        quality = None
+        levels = np.zeros(len(pool), np.int64)
+        if self.quality and len(pool):
+            quality = relative_quality(m, geo.neighbours(QUALITY_NEIGHBOURS))
+            levels = quality_levels(quality)
+        view_items, n_view, w_view = geo.elements(k, levels)
+        local_groups = geo.groups
+        ordered = geo.ordered
+        candidates = None
+        if ordered and self.spacing == "segments" and len(pool):
+            local_groups = np.zeros(len(pool), dtype=np.int64)
+            segments = motion_segments(geo.from_first(), k)
+            for g, seg in enumerate(segments):
+                local_groups[seg] = g
+            if self.core < 1:
+                keep = segment_cores(
+                    geo.from_first(), segments, self.core, levels if self.quality else None
+                )
+                candidates = [int(i) for i in np.asarray(pool)[keep]]
+        items = [np.zeros(0, np.int64) for _ in range(n)]
+        for j, i in enumerate(pool):
+            items[i] = view_items[j]
+        groups = -1 - np.arange(n)  # frames outside the pool: a group each
+        groups[pool] = local_groups
+        stats: dict[str, Any] = {
+            "viewpoint_distance": _distance_name(ordered, self.motion, self.index_share),
+            "n_duplicate_groups": len(np.unique(local_groups)),
+        }
+        if quality is not None:
+            stats["quality_median"] = float(np.median(quality)) if len(quality) else 1.0
+            stats["quality_below_half"] = int(np.sum(quality < 0.5))
+        return ExtraTerms(
+            terms=[Term("viewpoint", items, n_view, w_view * self.view)] if self.view > 0 else [],
+            groups=groups
+            if self.duplicate > 0 or (ordered and self.spacing == "segments")
+            else None,
+            candidates=candidates,
+            stats=stats,
+            timings={"frame quality": t1 - t0, "viewpoint": time.perf_counter() - t1},
         )
-        timings["select"] = time.perf_counter() - t0
-        result.method = self.name
-        result.params = self.params()
-        result.timings = timings
-        result.stats.update(
-            n_segments=len(table),
-            segments_per_frame=len(table) / max(1, len(frames)),
-            n_concepts=concepts.n_concepts,
-            outlier_fraction=concepts.outlier_fraction,
-            min_cluster_size=concepts.min_cluster_size,
-            concept_fallback=concepts.fallback,
-        )
-        if extra is not None:
-            result.stats.update(extra.stats)
-        if concepts.fallback:
-            result.warnings.append(f"HDBSCAN found no concept; fallback: {concepts.fallback}")
-        result.artifacts = segment_artifacts(table, labels, concepts.reduced, frames)
-        result.artifacts["curve_order"] = np.asarray(order, np.int32)
-        result.artifacts["curve"] = np.asarray(result.curve or [], np.float64)
-        t0 = time.perf_counter()
-        desc = appearance_descriptors(result.artifacts["thumbs"])
-        result.view_curve = view_curve(desc, ctx.pool_indices(len(frames)))[1]
-        result.timings["view curve"] = time.perf_counter() - t0
-        return result
 
 
-def singleton_outliers(labels: np.ndarray) -> np.ndarray:
-    """Labels with every outlier (``-1``) turned into a concept of its own."""
-    out = np.asarray(labels).copy()
-    bad = np.flatnonzero(out < 0)
-    start = max(int(out.max()) + 1, 0) if out.size else 0
-    out[bad] = start + np.arange(bad.size)
-    return out
+def _distance_name(ordered: bool, motion: str, index_share: float) -> str:
+    """What the viewpoint distance is, as selection.json and the report name it."""
+    if not ordered:
+        return "appearance"
+    if index_share <= 0:
+        return f"{motion} image motion"
+    if index_share >= 1:
+        return "frames that moved"
+    return f"{motion} image motion + frames that moved ({index_share:g})"
 
 
-def frame_features(table: SegmentTable, n_frames: int) -> np.ndarray:
-    """One descriptor per frame: the area-weighted mean of its segment embeddings."""
-    feats = np.zeros((n_frames, table.embeddings.shape[1]), dtype=np.float64)
-    np.add.at(feats, table.frame, table.embeddings * table.area[:, None])
-    norms = np.linalg.norm(feats, axis=1, keepdims=True)
-    return feats / np.maximum(norms, 1e-12)
+# Its name until 2026-12-16: old configs, bench records and the benchmark tables use it.
+SELECTORS.alias("conmax3d-view", "conmax3d")
 
 
-def _union_size(items: list[np.ndarray], n_el: int, chosen: list[int]) -> int:
-    """Elements in the union of ``items[chosen]`` (a mask, not a sort of their concatenation:
-    one byte per element instead of the pool's elements twice)."""
-    mask = np.zeros(n_el, dtype=bool)
-    for i in chosen:
-        mask[items[i]] = True
-    return int(np.count_nonzero(mask))
+@dataclass
+class ViewGeometry:
+    """A pool's pose-free viewpoint geometry (pool positions).
+
+    In capture order the distance is ``|m_i - m_j|`` along the motion coordinate ``m``,
+    kept as ``m`` alone (the ``path_*`` functions of :mod:`conmax3d.coverage.viewpoint`, so
+    memory grows with ``N``, not ``N**2``); without order it is the dense appearance
+    distance matrix.
+
+    Attributes:
+        ordered: Whether the distance is the image motion along the capture.
+        groups: ``(n,)`` near-duplicate group of each frame.
+        weights: ``(n,)`` frame weights of the viewpoint term (sum 1).
+        coordinate: ``(n,)`` non-decreasing motion coordinate (ordered), else None.
+        appearance: ``(n, n)`` appearance distances (unordered), else None.
+    """
+
+    ordered: bool
+    groups: np.ndarray
+    weights: np.ndarray
+    coordinate: np.ndarray | None = None
+    appearance: np.ndarray | None = None
+
+    @property
+    def dist(self) -> np.ndarray:
+        """``(n, n)`` viewpoint distances (built on demand in capture order: tests, plots)."""
+        if self.coordinate is not None:
+            return motion_distances(self.coordinate)
+        assert self.appearance is not None
+        return self.appearance
+
+    def neighbours(self, count: int) -> list[np.ndarray]:
+        """Each frame's ``count`` nearest frames in viewpoint, itself included."""
+        if self.coordinate is not None:
+            return path_neighbours(self.coordinate, count)
+        return list(np.argsort(self.dist, axis=1, kind="stable")[:, :count])
+
+    def elements(self, k: int, levels: np.ndarray) -> tuple[list[np.ndarray], int, np.ndarray]:
+        """The viewpoint term's coverage items (:func:`viewpoint_elements`)."""
+        if self.coordinate is not None:
+            return path_elements(self.coordinate, k, self.weights, levels)
+        unit = quantile_unit(self.dist, k)
+        return viewpoint_elements(self.dist, k, self.weights, levels, unit=unit)
+
+    def from_first(self) -> np.ndarray:
+        """``(n,)`` distance of every frame from the first (``dist[0]``)."""
+        if self.coordinate is not None:
+            return np.abs(self.coordinate[0] - self.coordinate)
+        return self.dist[0]
 
 
-def select_by_coverage(
-    table: SegmentTable,
-    labels: np.ndarray,
+def motion_coordinate(
+    thumbs: np.ndarray, motion: str = "keyframe", revisit: float = REVISIT
+) -> np.ndarray:
+    """``(n,)`` motion coordinate of grey thumbnails in capture order (``motion`` and
+    ``revisit``: see :class:`ConMax3D`)."""
+    if motion == "keyframe":
+        return keyframe_motion(thumbs, revisit=revisit)
+    return step_motion(thumbs).cumulative
+
+
+def viewpoint_geometry(
+    thumbs: np.ndarray,
     *,
-    frames_n: int,
-    k: int,
-    pool: list[int],
-    spread: float = 0.0,
-    sharpness: float = 0.0,
-    strata: int = 0,
-    first: str = "coverage",
-    extra: ExtraTerms | None = None,
-) -> tuple[SelectionResult, list[int]]:
-    """Greedy concept-pixel coverage over ``pool``, then the fill rule if needed.
-
-    The greedy runs to exhaustion once (its first ``k`` picks are what a run with budget
-    ``k`` returns), which also gives the coverage curve for every budget. When the
-    objective is exhausted before ``k`` frames, the remaining picks are made by
-    farthest-point sampling of the frames' mean embeddings (:func:`farthest_fill`) and
-    marked ``filled``.
+    order: str,
+    duplicate: float,
+    motion: str = "keyframe",
+    coordinate_of: Callable[[np.ndarray], np.ndarray] | None = None,
+    index_share: float = 0.0,
+) -> ViewGeometry:
+    """Distances, order, near-duplicate groups and frame weights of grey thumbnails.
 
     Args:
-        spread: Weight of the appearance-representation term (:mod:`.spread`) against
-            concept coverage, both normalised to 1 for the whole set; 0 is the paper's
-            objective. ``Pick.gain`` stays U(S, i) in concept-pixels either way, and
-            ``Pick.score`` holds the combined objective's gain.
-        sharpness: Weight of the sharpness refinement (:mod:`.quality`), normalised the
-            same way.
-        strata: When > 0, at most one pick in each of ``strata`` consecutive windows of
-            the pool (partition-matroid greedy); 0: unconstrained.
-        first: ``"coverage"`` or ``"ends"`` (see :class:`ConMax3D`).
-        extra: Further weighted terms and near-duplicate groups (a variant's); each
-            pick then records its gain in every term (``Pick.term_gains``) and the term
-            of the largest (``Pick.term``).
-
-    Returns:
-        The result and the full greedy order (until nothing is left to gain).
+        thumbs: ``(n, h, w)`` grey thumbnails in input order.
+        order: ``"auto"``, ``"capture"`` or ``"none"`` (see :class:`ConMax3D`).
+        duplicate: Near-duplicate threshold, a fraction of the median step (0: none).
+        motion: ``"keyframe"`` or ``"steps"`` (see :class:`ConMax3D`).
+        coordinate_of: Computes the motion coordinate of ``thumbs`` (default
+            :func:`motion_coordinate` with ``motion``; the selector passes a cached one).
+        index_share: Share of the frame count in the coordinate (see :class:`ConMax3D`).
     """
-    items, n_el = concept_elements(table.frame, labels, table.bits, table.n_pix, frames_n)
-    pool_total = float(_union_size(items, n_el, pool))
-    added = extra.terms if extra is not None else []
-    weighted = spread > 0 or sharpness > 0 or bool(added)
-    groups = None
-    if strata > 0 and pool:
-        from conmax3d.selectors.windows import even_windows
-
-        groups = -1 - np.arange(frames_n)  # frames outside the pool: a group each
-        for g, window in enumerate(even_windows(pool, strata)):
-            groups[window] = g
-    elif extra is not None and extra.groups is not None:
-        groups = extra.groups
-    terms: list[Term] = []
-    objective, n_obj, weights = items, n_el, None
-    if weighted and pool:
-        terms = concept_terms(table, items, n_el, pool_total, spread=spread, sharpness=sharpness)
-        objective, n_obj, weights = combine_terms([*terms, *added])
-        terms = [*terms, *added]
-    # With a budget of 1, only the first end is forced; the greedy order goes on from it.
-    seeds = list(dict.fromkeys([pool[0], pool[-1]]))[:k] if first == "ends" and pool else []
-    allowed = extra.candidates if extra is not None and extra.candidates is not None else pool
-    steps = greedy_after(
-        objective, n_obj, len(pool), seeds, weights=weights, candidates=allowed, groups=groups
-    )
-    if groups is not None and len(steps) >= min(strata if strata > 0 else k, len(pool)):
-        # Past the k constrained picks (strata, or a variant's groups: one pick per motion
-        # segment), the curve goes on with the unconstrained concept greedy on what is left,
-        # so the report's coverage-versus-budget curve covers every k.
-        taken = [st.item for st in steps]
-        steps += greedy_after(items, n_el, len(pool), taken, candidates=pool)[len(taken) :]
-    order = [s.item for s in steps]
-    # Concept-pixel gains along the order (the steps' gains when no extra term is weighted).
-    covered = np.zeros(n_el, dtype=bool)
-    gains: list[int] = []
-    totals: list[int] = []
-    for i in order:
-        gains.append(int(np.count_nonzero(~covered[items[i]])))
-        covered[items[i]] = True
-        totals.append((totals[-1] if totals else 0) + gains[-1])
-    curve = [t / pool_total for t in totals] if pool_total > 0 else []
-    news = new_concepts(items, table.n_pix, order[:k])
-    per_term = term_gains(terms, order[:k]) if added else [{} for _ in order[:k]]
-    picks = [
-        Pick(
-            index=i,
-            gain=g,
-            coverage=c,
-            new_concepts=nc,
-            score=st.gain if weighted else None,
-            term=max(tg, key=tg.__getitem__) if tg and max(tg.values()) > 0 else None,
-            term_gains=tg,
-        )
-        for i, g, c, nc, st, tg in zip(order[:k], gains, curve, news, steps, per_term, strict=False)
-    ]
-    warnings = []
-    if len(picks) < min(k, len(pool)):
-        extra_picks = farthest_fill(
-            frame_features(table, frames_n), order[:k], pool, min(k, len(pool)) - len(picks)
-        )
-        cov = picks[-1].coverage if picks else 0.0
-        picks += [Pick(index=i, gain=0.0, coverage=cov, filled=True) for i in extra_picks]
-        msg = (
-            f"concept coverage was exhausted after {len(order)} frames; "
-            f"{len(extra_picks)} more chosen by farthest-point sampling of frame embeddings"
-        )
-        warnings.append(msg)  # logged once, by the pipeline, as a warning
-    result = SelectionResult(
-        method="conmax3d",
-        picks=picks,
-        curve=curve,
-        unit="concept-pixels",
-        warnings=warnings,
-        stats={"coverage": picks[-1].coverage if picks else 0.0},
-    )
-    return result, order
+    n = len(thumbs)
+    desc = appearance_descriptors(np.asarray(thumbs))
+    ordered = order == "capture" or (order == "auto" and is_ordered(desc))
+    if ordered:
+        compute = coordinate_of or (lambda t: motion_coordinate(t, motion))
+        c = np.asarray(compute(np.asarray(thumbs)), dtype=np.float64)
+        eps = _duplicate_eps(path_steps(c), duplicate)
+        if index_share > 0:
+            c = blend_with_index(c, eps, index_share)
+            eps = _duplicate_eps(path_steps(c), duplicate)
+        groups = path_duplicate_groups(c, eps) if duplicate > 0 else np.arange(n)
+        return ViewGeometry(True, groups, path_frame_weights(c, groups), coordinate=c)
+    dist = appearance_distances(desc)
+    steps = (dist + np.diag(np.full(n, np.inf))).min(axis=1) if n > 1 else np.zeros(0)
+    eps = _duplicate_eps(steps, duplicate)
+    groups = duplicate_groups(dist, eps, False) if duplicate > 0 else np.arange(n)
+    return ViewGeometry(False, groups, frame_weights(dist, groups, False), appearance=dist)
 
 
-@SELECTORS.register("conmax3d-paper")
-@dataclass
-class ConMax3DPaper(ConMax3D):
-    """ConMax3D exactly as the paper describes it: masked-crop embeddings, HDBSCAN on the
-    raw vectors, outliers discarded. Kept unchanged so every variant is measured against it.
-    """
-
-    embedder_params: dict[str, Any] = field(default_factory=lambda: {"mode": "crop"})
-    reduce: str = "none"
-    min_samples: int | None = None
-    name: str = field(default="conmax3d-paper", init=False)
-
-
-@SELECTORS.register("conmax3d-spread")
-@dataclass
-class ConMax3DSpread(ConMax3D):
-    """Experimental: ConMax3D plus the appearance-representation term (weight 1), so that
-    frames far along the camera path count (docs/benchmarks.md has its measurements).
-    """
-
-    spread: float = 1.0
-    name: str = field(default="conmax3d-spread", init=False)
+def _duplicate_eps(steps: np.ndarray, duplicate: float) -> float:
+    """The near-duplicate distance: ``duplicate`` times the median step (0 without steps)."""
+    return duplicate * float(np.median(steps)) if len(steps) else 0.0

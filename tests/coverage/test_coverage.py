@@ -4,13 +4,13 @@ import numpy as np
 import pytest
 
 from conmax3d.coverage.coverage import concept_elements, new_concepts, utility
-from conmax3d.features.segments import (
+from conmax3d.features.segment_table import (
     SegmentTable,
     downsample_masks,
     pack_bitmaps,
     unpack_bitmaps,
 )
-from conmax3d.selectors.conmax3d import select_by_coverage
+from conmax3d.selectors.conmax3d_concepts import select_by_coverage
 from conmax3d.selectors.greedy import greedy_naive
 
 
