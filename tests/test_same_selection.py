@@ -1,15 +1,13 @@
 """Regression guard: every registered selector keeps its picks on the shared scenes and the demo.
 
-``tests/same_selection.json`` holds the picks recorded before the issue-15 restructuring
+``tests/same_selection.json`` holds every selector's recorded picks
 (``python tests/test_same_selection.py --record`` rewrites it; do that only for an intended
 change of behaviour, and say so in the commit). The demo scene's selection.json is compared
-too, apart from the fields that change from run to run (time, timings, paths). Issue 12
-renamed the concept-only selector, recorded as ``conmax3d``, to ``conmax3d-concepts`` (the
-records moved with it, unchanged) and added the new default ``conmax3d``'s picks. Re-recorded
-on 2026-12-18 with unchanged code: a fresh machine's packages moved the concept-only
-selectors' picks; and again once the cause was removed (numpy's SIMD sort orders ties by the
-CPU's instruction set, and HDBSCAN and Felzenszwalb depend on that order:
-conmax3d.determinism; docs/benchmarks.md, "Same picks on every machine").
+too, apart from the fields that change from run to run (time, timings, paths). The picks are
+the same on every CPU: numpy's SIMD sort orders ties by the CPU's instruction set, and
+HDBSCAN and Felzenszwalb depend on that order, so their calls use a stable sort
+(conmax3d.determinism; docs/design.md, "Speed without changing the picks"); git history
+says when and why each was recorded.
 """
 
 from __future__ import annotations
@@ -132,9 +130,9 @@ def test_same_picks(scene: str, method: str, expected: dict[str, Any], cache: Pa
 
 def test_same_demo_selection_json(expected: dict[str, Any], cache: Path, tmp_path: Path) -> None:
     doc = demo_document(tmp_path, cache)
-    # Added by issue 15 (the report reads it instead of testing the method's name).
+    # The report reads it instead of testing the method's name.
     assert doc.pop("objective_unit") == "concept-pixels"
-    # Added by issue 13: null unless -k auto / a registration check ran; the demo's 24
+    # Null unless -k auto / a registration check ran; the demo's 24
     # frames all look alike at the view-coverage similarity, so one frame covers them.
     assert (doc.pop("k_auto"), doc.pop("registration")) == (None, None)
     assert doc.pop("view_curve") == [1.0]

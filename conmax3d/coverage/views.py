@@ -3,8 +3,8 @@
 The concept-pixel curve (:mod:`.coverage`) counts what the chosen frames cover *of the
 concepts HDBSCAN found*. On a dense, uniform capture HDBSCAN may find only two or three
 concepts, each seen by almost every frame; the curve then reaches 99% at k = 2 or 3 and says
-nothing about how many views the scene needs (issue 13: "k = 2 to 2" on the demo, "4 to 6"
-for 706 frames of a video whose 300-frame sampling gave "k = 30").
+nothing about how many views the scene needs (on the demo it said "k = 2 to 2"; on 706
+frames of a video whose 300-frame sampling gave "k = 30", "k = 4 to 6").
 
 View coverage asks instead: for what fraction of the pool's frames does some chosen frame
 look alike? "Alike" is the normalised cross-correlation of grey thumbnails

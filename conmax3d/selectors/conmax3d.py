@@ -1,6 +1,6 @@
 """``conmax3d``, the default: concept coverage plus pose-free viewpoint spread and quality.
 
-Registered as ``conmax3d`` since 2026-12-16 (``conmax3d-view`` before, still an alias; the
+Registered as ``conmax3d`` (``conmax3d-view``, its earlier name, is an alias; the
 concept term alone is ``conmax3d-concepts``,
 :class:`conmax3d.selectors.conmax3d_concepts.ConMax3DConcepts`, which this class extends).
 
@@ -18,8 +18,8 @@ pause (consecutive frames with almost no motion between them) adds no weight. Co
 clustered with ``min_cluster_size = min(N // 4, concept_cap)``
 (:func:`capped_min_cluster_size`), so that a long capture still yields concepts of about
 the size a short one does. Each pick records
-which term gave it the most (``term`` in selection.json). docs/benchmarks.md ("Dense
-captures", the pose-proximity pre-screen) has the measurements behind the defaults.
+which term gave it the most (``term`` in selection.json). docs/design.md ("A pose-free
+viewpoint term", "Candidates on the pinned build") has the measurements behind the defaults.
 """
 
 from __future__ import annotations
@@ -73,7 +73,7 @@ QUALITY_NEIGHBOURS = 9
 #: A frame within this fraction of the keyframe reset of a recent frame repeats it
 #: (:func:`conmax3d.features.motion.keyframe_motion`): 0.005 thumbnail long sides, under a
 #: pixel of the 128-pixel thumbnail. A re-encoded noisy copy of a frame is about 1e-4 from
-#: it; bonsai's closest consecutive photos 0.007 (docs/benchmarks.md, "Revisits").
+#: it; bonsai's closest consecutive photos 0.007 (docs/design.md, "Candidates on the pinned build").
 REVISIT = 0.1
 
 #: Version of the cached motion coordinate (bump when the motion estimate changes).
@@ -287,7 +287,7 @@ def _distance_name(ordered: bool, motion: str, index_share: float) -> str:
     return f"{motion} image motion + frames that moved ({index_share:g})"
 
 
-# Its name until 2026-12-16: old configs, bench records and the benchmark tables use it.
+# Its earlier name: old configs, bench records and the benchmark tables use it.
 SELECTORS.alias("conmax3d-view", "conmax3d")
 
 

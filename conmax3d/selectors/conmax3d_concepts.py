@@ -2,8 +2,8 @@
 
 Segment every frame, embed every segment, cluster the embeddings into concepts, then
 greedily maximise the coverage of (concept, pixel) pairs (see :mod:`.coverage`). Poses
-are never used. Registered as ``conmax3d-concepts`` (the default ``conmax3d`` until
-2026-12-16; the default is now its viewpoint variant, :mod:`conmax3d.selectors.conmax3d`),
+are never used. Registered as ``conmax3d-concepts`` (once the default ``conmax3d``; the
+default is now its viewpoint variant, :mod:`conmax3d.selectors.conmax3d`),
 with the variants ``conmax3d-paper`` and ``conmax3d-spread``.
 """
 
@@ -65,7 +65,7 @@ FIRST_RULES = ("coverage", "ends")
 @SELECTORS.register("conmax3d-concepts")
 @dataclass
 class ConMax3DConcepts:
-    """Concept coverage alone, pose-free (the default ``conmax3d`` before 2026-12-16).
+    """Concept coverage alone, pose-free (once the default, then named ``conmax3d``).
 
     Attributes:
         segmenter: Registered segmenter name.
@@ -78,7 +78,7 @@ class ConMax3DConcepts:
             ``conmax3d`` caps it at ``concept_cap``).
         min_samples: HDBSCAN ``min_samples``. Default 3, not scikit-learn's
             ``min_cluster_size``, which made far more segments outliers
-            (docs/benchmarks.md, "Concept defaults", has the measurements).
+            (docs/design.md, "Concept extraction", has the measurements).
         bitmap_scale: P(i, c) bitmaps are the frame downscaled by this factor.
         spread: Weight of the pose-free appearance-representation term
             (:mod:`conmax3d.coverage.spread`); 0, the default, is the paper's objective.
@@ -92,7 +92,8 @@ class ConMax3DConcepts:
         first: ``"coverage"`` (the paper: the greedy's own first pick, the frame with the
             most concept pixels) or ``"ends"``: the first and the last pool frames in input
             order are picked first, then the greedy goes on from them, so that the two ends
-            of the capture path are always in (docs/benchmarks.md, "The first pick").
+            of the capture path are always in (docs/design.md, "Levers tried on the concept
+            objective").
     """
 
     segmenter: str = "felzenszwalb"
@@ -403,7 +404,8 @@ class ConMax3DPaper(ConMax3DConcepts):
 @dataclass
 class ConMax3DSpread(ConMax3DConcepts):
     """Experimental: ConMax3D plus the appearance-representation term (weight 1), so that
-    frames far along the camera path count (docs/benchmarks.md has its measurements).
+    frames far along the camera path count (docs/design.md, "Levers tried on the concept
+    objective").
     """
 
     spread: float = 1.0

@@ -71,7 +71,7 @@ def _beer_thumbs(shared_data, **sampling) -> np.ndarray:
 
 @pytest.mark.slow
 def test_beer_advice_agrees_at_both_samplings(shared_data):
-    """Issue 13: 706 frames said "k = 4 to 6", 300 frames of the same video "k = 30"."""
+    """The concept curve said "k = 4 to 6" on 706 frames, "k = 30" on 300 of the same video."""
     from conmax3d.coverage.spread import appearance_descriptors
 
     levels = {}

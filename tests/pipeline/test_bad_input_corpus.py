@@ -1,4 +1,4 @@
-"""The bad-input corpus: every awkward input of issue 14 through ``conmax3d select``.
+"""The bad-input corpus: every awkward input we know of through ``conmax3d select``.
 
 Each case builds its input at test time (small), runs the CLI in-process and checks the
 contract of the CLI with bad input:

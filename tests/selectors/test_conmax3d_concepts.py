@@ -1,12 +1,10 @@
-"""``conmax3d-concepts``: the concept-only ConMax3D, the default ``conmax3d`` until 2026-12-16.
+"""``conmax3d-concepts``: the concept-only ConMax3D (once the default, then named ``conmax3d``).
 
-The picks below were recorded with ``conmax3d.select(scene, k, params=...)`` at commit 1d9deed,
-when ``conmax3d`` was this selector: the rename must not change what it picks. Re-recorded on
-2026-12-18 with the same code (04d090d) on a fresh machine whose packages moved them (the
-synthetic scene's concepts changed), and again when the cause was found and removed: numpy's
+The picks below were recorded with ``conmax3d.select(scene, k, params=...)``: renaming or
+moving the selector must not change what it picks. They are the same on every CPU: numpy's
 SIMD sort orders ties one way with AVX-512 and another with AVX2, and HDBSCAN and
-Felzenszwalb depend on the order of tied edges (conmax3d.determinism; docs/benchmarks.md,
-"Same picks on every machine"). These picks are now the same under both.
+Felzenszwalb depend on the order of tied edges, so their calls use a stable sort
+(conmax3d.determinism; docs/design.md, "Speed without changing the picks").
 """
 
 from __future__ import annotations

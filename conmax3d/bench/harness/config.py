@@ -84,7 +84,7 @@ class BenchConfig:
         train_from: ``"folder"``: the picks are written as a COLMAP project and read back
             through the COLMAP loader before training (bench.harness.train_folder), as a
             user trains from an exported folder; ``"memory"``: the frames are handed to the
-            trainer directly (how every run before 2026-12-16 was made).
+            trainer directly (how the oldest records were made).
     """
 
     scenes: list[str]

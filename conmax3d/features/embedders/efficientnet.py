@@ -72,7 +72,7 @@ class EfficientNetEmbedder:
         size: Side of the square segment images in ``crop`` mode (multiple of 32).
         max_side: In ``pool`` mode, frames with a longer side are downscaled to it first
             (384 costs 0.6x on a 504-pixel frame; what it costs in quality:
-            docs/benchmarks.md, "Cheaper per-frame models").
+            docs/design.md, "Speed without changing the picks").
         normalization: Input convention: ``"tflite"`` ((x - 127) / 128, the weights'
             training convention) or ``"imagenet"`` (mean/std).
         batch_size: Segment images per forward pass in ``crop`` mode (memory only: 16

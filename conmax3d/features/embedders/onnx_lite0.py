@@ -8,7 +8,7 @@ then on a CPU run imports neither torch nor the exporter. The resize (bilinear, 
 antialiasing when shrinking) and the mask pooling (adaptive average pooling) are the
 torch path's, written in numpy; the features agree with torch's to float rounding
 (tests/features/embedders/test_onnx_lite0.py). Why this path exists, and what it measured:
-docs/benchmarks.md, "The network on ONNX Runtime".
+docs/design.md, "Speed without changing the picks".
 """
 
 from __future__ import annotations

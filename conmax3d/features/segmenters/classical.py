@@ -66,8 +66,8 @@ class FelzenszwalbSegmenter:
         work_side: Segment a copy of the image downscaled to this long side and scale the
             labels back up (nearest), so the masks keep the image's size; 0: the image as
             it is. The graph's cost grows with the pixels (378 for a 504-pixel frame is
-            about 1.8x cheaper); what it costs in quality: docs/benchmarks.md, "Cheaper
-            per-frame models".
+            about 1.8x cheaper); what it costs in quality: docs/design.md, "Speed
+            without changing the picks".
     """
 
     scale: float = 300.0

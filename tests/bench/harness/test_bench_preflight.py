@@ -1,4 +1,4 @@
-"""run_bench checks weights, backend and scenes before the first run (issue 14, item 12)."""
+"""run_bench checks weights, backend and scenes before the first run."""
 
 from __future__ import annotations
 
