@@ -15,6 +15,14 @@ from conmax3d.cli import main
 pytest.importorskip("pycolmap")
 
 
+@pytest.fixture(autouse=True)
+def _no_nerfstudio_python(monkeypatch):
+    """These folders are for the 3DGS and hand-off checks: nerfstudio's own parsers (run when
+    ``CONMAX3D_NS_PYTHON`` names their venv, as in CI) reject a model without points, and
+    tests/outputs/test_real_parsers.py runs them on real exports."""
+    monkeypatch.delenv("CONMAX3D_NS_PYTHON", raising=False)
+
+
 def _folder(
     tmp_path: Path,
     model: str = "PINHOLE",
