@@ -41,6 +41,8 @@ give exactly what the dense functions give on :func:`motion_distances` (tested).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from conmax3d.errors import check_int
@@ -131,6 +133,23 @@ def quality_levels(quality: np.ndarray, thresholds: tuple[float, ...] = QUALITY_
     """``(N,)`` level ``0..len(thresholds)`` of each frame's quality in ``[0, 1]``."""
     q = np.asarray(quality, dtype=np.float64)
     return (q[:, None] >= np.asarray(thresholds)[None, :]).sum(axis=1).astype(np.int64)
+
+
+def best_of_neighbours(levels: np.ndarray, neighbours: Sequence[np.ndarray]) -> np.ndarray:
+    """``(N,)`` bool: whether no viewpoint neighbour of a frame has a better quality level.
+
+    A frame that a better frame beside it sees almost the same as may not be picked, on any
+    term: its concept pixels and its viewpoint are its neighbour's too.
+
+    Args:
+        levels: ``(N,)`` quality level of each frame (:func:`quality_levels`).
+        neighbours: ``neighbours[i]``: the viewpoint neighbours of frame ``i``.
+    """
+    lv = np.asarray(levels, dtype=np.int64)
+    return np.array(
+        [lv[i] >= lv[np.asarray(nb, dtype=np.int64)].max() for i, nb in enumerate(neighbours)],
+        dtype=bool,
+    )
 
 
 def viewpoint_elements(

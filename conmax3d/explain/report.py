@@ -17,6 +17,7 @@ from conmax3d.explain import concept_sections as cs
 from conmax3d.explain.htmlparts import FIG_DIR
 from conmax3d.explain.page import Page
 from conmax3d.explain.rundata import RunData, load_run
+from conmax3d.explain.timeline import timeline_section
 from conmax3d.progress import ProgressCallback, no_progress
 
 log = logging.getLogger(__name__)
@@ -91,6 +92,7 @@ def write_report(
     steps = [
         page.summary,
         page.curve,
+        lambda: timeline_section(page),
         lambda: page.strip(max_strip),
         lambda: cs.explanations(page, extra, max_explained),
         lambda: cs.gallery(page, max_gallery, gallery_examples),

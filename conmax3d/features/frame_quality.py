@@ -5,9 +5,11 @@ A frame's absolute sharpness (variance of the Laplacian of its luma, the measure
 on blur, and its brightness depends on the scene. What matters to a frame selector is the
 comparison with the frames that see almost the same thing: a frame blurred by a shake, or
 pushed a stop by auto-exposure, next to neighbours that are not. So both measures are made
-relative to the median over each frame's viewpoint neighbours (:func:`relative_quality`):
+relative to each frame's viewpoint neighbours (:func:`relative_quality`):
 
-* blur: ``min(1, sharpness / neighbour median)``;
+* blur: ``min(1, sharpness / the neighbours' upper quartile``) (:data:`SHARP_REFERENCE`);
+  the median would be a blurred frame's own value wherever half the neighbours are
+  blurred, and a frame 35 times less sharp than the sharp half scored 1;
 * exposure: ``2 ** -|log2(mean linear luma / neighbour median)|`` (one stop off: 0.5),
   times the share of pixels that are not clipped (at most 2/255 from black or white)
   beyond what the neighbours clip.
@@ -38,6 +40,19 @@ if TYPE_CHECKING:
     from conmax3d.sources.base import FrameSet
 
 _LUMA = np.array([0.299, 0.587, 0.114])
+
+#: Percentile of the neighbours' sharpness that a frame's is compared with: the upper
+#: quartile stays a sharp frame's value while up to about 3 in 4 neighbours are blurred
+#: (with half of horns' frames strongly blurred at random, the median scored 4 of the 31
+#: blurred frames above 0.8, the upper quartile none; on the clean frames both give the
+#: same quality levels).
+SHARP_REFERENCE = 75.0
+
+#: A frame with a viewpoint neighbour this many times sharper is outshone
+#: (:func:`outshone`): on the clean shared scenes (at most 64 frames each) no frame of the
+#: LLFF scenes is, 1-7 of 64 of fox, DTU, beer and bonsai, and most of the frames the
+#: 7-Scenes and phone videos' motion blur smears.
+OUTSHONE = 2.0
 
 
 def laplacian_variance(image: np.ndarray) -> float:
@@ -238,6 +253,29 @@ def measure_frames(
     return out
 
 
+def outshone(
+    sharpness: np.ndarray, neighbours: Sequence[np.ndarray], ratio: float = OUTSHONE
+) -> np.ndarray:
+    """``(n,)`` bool: whether a viewpoint neighbour of a frame is ``ratio`` times sharper.
+
+    The pairwise test catches what a reference over the neighbours cannot: a blurred frame
+    among blurred neighbours, next to one sharp frame that sees almost the same.
+
+    Args:
+        sharpness: ``(n,)`` sharpness of each frame.
+        neighbours: ``neighbours[i]``: indices of frame ``i``'s viewpoint neighbours.
+        ratio: How much sharper a neighbour must be.
+    """
+    s = np.asarray(sharpness, dtype=np.float64)
+    return np.array(
+        [
+            s[np.asarray(nb, dtype=np.int64)].max() >= ratio * s[i]
+            for i, nb in enumerate(neighbours)
+        ],
+        dtype=bool,
+    )
+
+
 def relative_quality(measures: FrameMeasures, neighbours: Sequence[np.ndarray]) -> np.ndarray:
     """``(n,)`` quality in ``[0, 1]`` of each frame against its neighbours (module docstring).
 
@@ -250,7 +288,7 @@ def relative_quality(measures: FrameMeasures, neighbours: Sequence[np.ndarray]) 
     q = np.ones(len(s))
     for i, nb in enumerate(neighbours):
         nb = np.asarray(nb, dtype=np.int64)
-        ref_s = float(np.median(s[nb]))
+        ref_s = float(np.percentile(s[nb], SHARP_REFERENCE))
         blur = min(1.0, s[i] / ref_s) if ref_s > 0 else 1.0
         ref_b = float(np.median(b[nb]))
         stops = abs(np.log2(max(b[i], 1e-6) / max(ref_b, 1e-6)))

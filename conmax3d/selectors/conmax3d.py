@@ -36,6 +36,7 @@ from conmax3d.coverage.objective import Term
 from conmax3d.coverage.spread import appearance_descriptors
 from conmax3d.coverage.viewpoint import (
     appearance_distances,
+    best_of_neighbours,
     blend_with_index,
     duplicate_groups,
     frame_weights,
@@ -50,7 +51,12 @@ from conmax3d.coverage.viewpoint import (
     viewpoint_elements,
 )
 from conmax3d.errors import check_choice, check_float, check_int
-from conmax3d.features.frame_quality import measure_frames, pool_digest, relative_quality
+from conmax3d.features.frame_quality import (
+    measure_frames,
+    outshone,
+    pool_digest,
+    relative_quality,
+)
 from conmax3d.features.motion import keyframe_motion, step_motion
 from conmax3d.registry import SELECTORS
 from conmax3d.selectors.base import SelectContext
@@ -236,23 +242,25 @@ class ConMax3D(ConMax3DConcepts):
         )
         quality = None
         levels = np.zeros(len(pool), np.int64)
+        keep = None  # pool positions the picks may take (None: all)
         if self.quality and len(pool):
-            quality = relative_quality(m, geo.neighbours(QUALITY_NEIGHBOURS))
+            neighbours = geo.neighbours(QUALITY_NEIGHBOURS)
+            quality = relative_quality(m, neighbours)
             levels = quality_levels(quality)
+            keep = best_of_neighbours(levels, neighbours) & ~outshone(m.sharpness, neighbours)
         view_items, n_view, w_view = geo.elements(k, levels)
         local_groups = geo.groups
         ordered = geo.ordered
-        candidates = None
-        if ordered and self.spacing == "segments" and len(pool):
-            local_groups = np.zeros(len(pool), dtype=np.int64)
-            segments = motion_segments(geo.from_first(), k)
-            for g, seg in enumerate(segments):
-                local_groups[seg] = g
-            if self.core < 1:
+        segmented = ordered and self.spacing == "segments" and len(pool) > 0
+        if segmented:
+            segments, local_groups = eligible_segments(geo.from_first(), k, keep)
+            if self.core < 1 or self.quality:
+                # Each segment's best frames (and its middle, with core < 1).
                 keep = segment_cores(
                     geo.from_first(), segments, self.core, levels if self.quality else None
                 )
-                candidates = [int(i) for i in np.asarray(pool)[keep]]
+        candidates = None if keep is None else [int(i) for i in np.asarray(pool)[keep]]
+        timeline = _timeline(n, pool, geo, quality, keep, local_groups, segmented)
         items = [np.zeros(0, np.int64) for _ in range(n)]
         for j, i in enumerate(pool):
             items[i] = view_items[j]
@@ -273,7 +281,74 @@ class ConMax3D(ConMax3DConcepts):
             candidates=candidates,
             stats=stats,
             timings={"frame quality": t1 - t0, "viewpoint": time.perf_counter() - t1},
+            artifacts=timeline,
         )
+
+
+def _timeline(
+    n: int,
+    pool: list[int],
+    geo: ViewGeometry,
+    quality: np.ndarray | None,
+    keep: np.ndarray | None,
+    segments: np.ndarray,
+    segmented: bool,
+) -> dict[str, np.ndarray]:
+    """The report's capture timeline (:mod:`conmax3d.explain.timeline`), ``(n,)`` each:
+    motion coordinate (NaN: unordered or outside the pool), quality (NaN: not measured),
+    whether the frame may be picked, and its segment (-1: none)."""
+    idx = np.asarray(pool, dtype=np.int64)
+    position = np.full(n, np.nan)
+    if geo.coordinate is not None:
+        position[idx] = geo.coordinate
+    q = np.full(n, np.nan)
+    if quality is not None:
+        q[idx] = quality
+    eligible = np.zeros(n, dtype=bool)
+    eligible[idx] = True if keep is None else keep
+    segment = np.full(n, -1, dtype=np.int32)
+    if segmented:
+        segment[idx] = segments
+    return {
+        "view_position": position,
+        "view_quality": q,
+        "view_eligible": eligible,
+        "view_segment": segment,
+    }
+
+
+def eligible_segments(
+    coordinate: np.ndarray, k: int, eligible: np.ndarray | None
+) -> tuple[list[list[int]], np.ndarray]:
+    """The ``k`` equal-motion segments of the frames that may be picked, and every frame's.
+
+    The segments are cut along ``coordinate`` among the ``eligible`` frames alone
+    (:func:`conmax3d.selectors.motion.motion_segments`), so that no segment holds only
+    frames a better neighbour stands in for (a blurred frame's own motion estimate can open
+    a segment of its own); a frame that is not eligible joins the segment of the eligible
+    frame before it (the first one's, before any).
+
+    Args:
+        coordinate: ``(n,)`` non-decreasing motion coordinate of the pool.
+        k: The budget.
+        eligible: ``(n,)`` bool, or None: every frame.
+
+    Returns:
+        ``(segments, groups)``: consecutive position lists of eligible frames, and the
+        ``(n,)`` segment of every position.
+    """
+    n = len(coordinate)
+    pos = np.arange(n) if eligible is None else np.flatnonzero(eligible)
+    if len(pos) == 0:
+        pos = np.arange(n)
+    segments = [[int(pos[j]) for j in seg] for seg in motion_segments(coordinate[pos], k)]
+    groups = np.zeros(n, dtype=np.int64)
+    for g, seg in enumerate(segments):
+        groups[seg] = g
+    before = np.searchsorted(pos, np.arange(n), side="right") - 1
+    rest = np.setdiff1d(np.arange(n), pos)
+    groups[rest] = groups[pos[np.maximum(before[rest], 0)]]
+    return segments, groups
 
 
 def _distance_name(ordered: bool, motion: str, index_share: float) -> str:

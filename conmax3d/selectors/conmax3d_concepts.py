@@ -49,6 +49,7 @@ class ExtraTerms:
             for the whole pool.
         stats: Numbers for ``selection.json``'s stats.
         timings: Seconds per stage.
+        artifacts: ``(N,)`` arrays for ``artifacts/conmax3d.npz`` (the report's timeline).
     """
 
     terms: list[Term]
@@ -56,6 +57,7 @@ class ExtraTerms:
     candidates: list[int] | None = None
     stats: dict[str, Any] = field(default_factory=dict)
     timings: dict[str, float] = field(default_factory=dict)
+    artifacts: dict[str, np.ndarray] = field(default_factory=dict)
 
 
 STRATA = ("none", "order")
@@ -237,6 +239,8 @@ class ConMax3DConcepts:
         result.artifacts = segment_artifacts(table, labels, concepts.reduced, frames)
         result.artifacts["curve_order"] = np.asarray(order, np.int32)
         result.artifacts["curve"] = np.asarray(result.curve or [], np.float64)
+        if extra is not None:
+            result.artifacts.update(extra.artifacts)
         t0 = time.perf_counter()
         desc = appearance_descriptors(result.artifacts["thumbs"])
         result.view_curve = view_curve(desc, ctx.pool_indices(len(frames)))[1]

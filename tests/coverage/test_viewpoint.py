@@ -5,6 +5,7 @@ import pytest
 
 from conmax3d.coverage.viewpoint import (
     appearance_distances,
+    best_of_neighbours,
     duplicate_groups,
     frame_weights,
     motion_distances,
@@ -186,3 +187,15 @@ def test_blend_with_index_keeps_a_pause_flat_and_spaces_photos_evenly():
     moving = path_steps(blend_with_index(m, 0.05, 1.0))
     moving = moving[moving > 0]
     assert np.allclose(moving, moving[0])  # index spacing: every photo step is equal
+
+
+def test_best_of_neighbours_exact():
+    levels = np.array([2, 0, 1, 1, 2])
+    nb = [
+        np.array([0, 1]),
+        np.array([1, 0, 2]),
+        np.array([2, 1, 3]),
+        np.array([3, 4]),
+        np.array([4]),
+    ]
+    assert best_of_neighbours(levels, nb).tolist() == [True, False, True, False, True]

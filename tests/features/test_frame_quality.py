@@ -6,6 +6,7 @@ from conmax3d.features.frame_quality import (
     FrameMeasures,
     exposure_stats,
     laplacian_variance,
+    outshone,
     relative_quality,
 )
 
@@ -110,3 +111,27 @@ def test_measures_on_two_workers_equal_one_process(synthetic_scene):
         assert np.array_equal(getattr(one, name), getattr(two, name)), name
     empty = measure_frames(frames, [])
     assert empty.thumbs.shape[0] == 0 and empty.sharpness.shape == (0,)
+
+
+def _sharpness_only(sharpness):
+    n = len(sharpness)
+    return FrameMeasures(
+        np.zeros((n, 8, 8)), np.asarray(sharpness, float), np.full(n, 0.2), np.zeros(n)
+    )
+
+
+def test_half_the_neighbours_blurred_still_scores_the_blurred_low():
+    # Five sharp frames (100) and four blurred (3) around each: the median reference would
+    # be a sharp value here, but with five blurred and four sharp it would be a blurred one.
+    s = np.array([100.0] * 4 + [3.0] * 5)
+    q = relative_quality(_sharpness_only(s), [np.arange(9)] * 9)
+    np.testing.assert_allclose(q[:4], 1.0)
+    np.testing.assert_allclose(q[4:], 0.03)
+
+
+def test_outshone_exact():
+    s = np.array([10.0, 4.0, 5.0, 30.0])
+    nb = [np.array([0, 1]), np.array([1, 0]), np.array([2, 0, 1]), np.array([3, 2])]
+    # Frame 1 has a neighbour 2.5x sharper; frame 2's best is exactly 2x; frame 3 is the best.
+    assert outshone(s, nb).tolist() == [False, True, True, False]
+    assert outshone(s, nb, ratio=3.0).tolist() == [False, False, False, False]

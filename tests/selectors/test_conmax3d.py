@@ -11,6 +11,7 @@ from conmax3d.outputs.selection import selection_document
 from conmax3d.selectors.conmax3d import (
     ConMax3D,
     capped_min_cluster_size,
+    eligible_segments,
     is_ordered,
     viewpoint_geometry,
 )
@@ -360,3 +361,37 @@ def test_a_frame_decoded_again_keeps_its_cached_measures(synthetic_scene, tmp_pa
     assert sorted(loads) == list(range(len(open_source(synthetic_scene))))
     assert stored == []
     assert again.result.stats["quality_median"] == first.result.stats["quality_median"]
+
+
+def test_eligible_segments_exact():
+    m = np.arange(8.0)
+    eligible = np.array([True, True, True, False, True, True, True, True])
+    segments, groups = eligible_segments(m, 2, eligible)
+    # Cut among frames 0-2 and 4-7 alone; frame 3 joins the segment of frame 2 before it.
+    assert segments == [[0, 1, 2], [4, 5, 6, 7]]
+    assert groups.tolist() == [0, 0, 0, 0, 1, 1, 1, 1]
+    segments, groups = eligible_segments(m, 2, np.array([False] + [True] * 7))
+    assert segments == [[1, 2, 3], [4, 5, 6, 7]] and groups.tolist() == [0] * 4 + [1] * 4
+    segments, _ = eligible_segments(m, 2, None)
+    assert segments == [[0, 1, 2, 3], [4, 5, 6, 7]]
+
+
+def test_a_blurred_frame_beside_a_sharp_one_is_never_picked(synthetic_scene, tmp_path):
+    """Half the frames blurred: every term may only pick a frame no sharp neighbour outshines."""
+    from PIL import Image
+    from scipy import ndimage
+
+    names = sorted(p for p in synthetic_scene.iterdir() if p.suffix == ".png")
+    rng = np.random.default_rng(0)
+    blurred = set(rng.choice(len(names), len(names) // 2, replace=False).tolist())
+    pool = tmp_path / "pool"
+    pool.mkdir()
+    for i, p in enumerate(names):
+        img = np.asarray(Image.open(p).convert("RGB"))
+        if i in blurred:
+            img = ndimage.gaussian_filter(img, (3, 3, 0))
+        Image.fromarray(img).save(pool / p.name)
+    for k in (4, 6):  # 6 sharp frames of 12
+        method = ConMax3D(embedder="color", dims=4)
+        sel = conmax3d.select(pool, k, method=method, cache_dir=tmp_path / "cache")
+        assert not blurred & set(sel.indices), (k, sel.indices, sorted(blurred))
