@@ -22,6 +22,7 @@ from __future__ import annotations
 import io
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 import numpy as np
 
@@ -283,3 +284,50 @@ def apply_variant(variant: str, pool: StressPool, seed: int) -> StressPool:
     """The pool under ``variant`` (one of :data:`VARIANTS`), with its default settings."""
     check_choice("variant", variant, VARIANTS)
     return _FUNCTIONS[variant](pool, seed)
+
+
+#: The shared scenes' image folders (relative to the shared data) that
+#: :func:`write_blurred_pool` makes half-blurred pools of.
+BLUR_SCENES = {
+    "fern": "nerf_llff_data/fern/images_8",
+    "flower": "nerf_llff_data/flower/images_8",
+    "horns": "nerf_llff_data/horns/images_8",
+    "fox": "instant_ngp/fox/images_2",
+    "dtu24": "dtu/scan24/images_504x378",
+    "beer": "handheld_yhuoyuh/beer/images_2",
+    "bonsai": "mipnerf360/bonsai/images",
+    "redkitchen": "7scenes/redkitchen/images",
+    "room": "handheld_stam21/room/images",
+}
+
+
+def write_blurred_pool(
+    src: Path, out: Path, seed: int = 0, *, pool: int = 64, long_side: int = 504
+) -> set[int]:
+    """Write ``src``'s images (at most ``pool``, evenly spaced, long side at most
+    ``long_side``) into ``out`` as PNGs, half of them, chosen at random (seeded), smeared by
+    a linear motion blur of 3-5 % of the width in a random direction: the half-blurred pools
+    the default must refuse (tests/selectors/test_conmax3d_blur.py, scripts/blur_picks.py).
+
+    Returns:
+        The positions of the blurred frames.
+    """
+    from PIL import Image
+
+    names = sorted(p for p in src.iterdir() if p.suffix.lower() in (".png", ".jpg", ".jpeg"))
+    m = min(pool, len(names))
+    names = [names[int(i * len(names) / m)] for i in range(m)]
+    rng = np.random.default_rng(seed)
+    blurred = set(rng.choice(len(names), len(names) // 2, replace=False).tolist())
+    out.mkdir(parents=True)
+    for i, path in enumerate(names):
+        with Image.open(path) as im:
+            im = im.convert("RGB")
+            scale = long_side / max(im.size)
+            if scale < 1:
+                im = im.resize((round(im.width * scale), round(im.height * scale)), Image.LANCZOS)
+            img = np.asarray(im)
+        if i in blurred:
+            img = motion_blur(img, rng.uniform(0.03, 0.05) * img.shape[1], rng.uniform(0, np.pi))
+        Image.fromarray(img).save(out / f"{i:04d}.png")
+    return blurred
