@@ -321,12 +321,13 @@ def write_blurred_pool(
     blurred = set(rng.choice(len(names), len(names) // 2, replace=False).tolist())
     out.mkdir(parents=True)
     for i, path in enumerate(names):
-        with Image.open(path) as im:
-            im = im.convert("RGB")
-            scale = long_side / max(im.size)
-            if scale < 1:
-                im = im.resize((round(im.width * scale), round(im.height * scale)), Image.LANCZOS)
-            img = np.asarray(im)
+        with Image.open(path) as opened:
+            rgb = opened.convert("RGB")
+        scale = long_side / max(rgb.size)
+        if scale < 1:
+            size = (round(rgb.width * scale), round(rgb.height * scale))
+            rgb = rgb.resize(size, Image.Resampling.LANCZOS)
+        img = np.asarray(rgb)
         if i in blurred:
             img = motion_blur(img, rng.uniform(0.03, 0.05) * img.shape[1], rng.uniform(0, np.pi))
         Image.fromarray(img).save(out / f"{i:04d}.png")
