@@ -111,6 +111,7 @@ def auto_k(
     target: float = AUTO_COVERAGE,
     k_min: int = AUTO_K_MIN,
     k_max: int = AUTO_K_MAX,
+    pool: int | None = None,
 ) -> AutoK:
     """The ``-k auto`` rule: the smallest k whose ``name`` coverage reaches ``target``.
 
@@ -123,7 +124,12 @@ def auto_k(
             without a view curve), for the rule's words.
         target: Coverage to reach.
         k_min, k_max: Bounds of k; ``k_max`` at most the pool size.
+        pool: The pool's size, when the bounds are still to be clipped to it (as the
+            selection clips them).
     """
+    if pool is not None:
+        top = max(pool, 1)
+        k_min, k_max = min(k_min, top), min(k_max, top)
     k, reached = smallest_k(curve, target, k_min, k_max)
     rule = f"smallest k whose {name} coverage reaches {target:g}, within [{k_min}, {k_max}]"
     return AutoK(k, reached, rule)

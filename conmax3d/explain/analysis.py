@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from conmax3d.coverage.coverage import concept_elements, concept_masks, element_count
-from conmax3d.coverage.views import AUTO_K_MAX, AUTO_K_MIN, AutoK, auto_k
+from conmax3d.coverage.views import AutoK, auto_k
 from conmax3d.explain.rundata import RunData
 
 #: Colour of outlier masks in every figure.
@@ -131,8 +131,7 @@ def budget_advice(
     cov = float(full_curve(arr, k)[-1]) if k > 0 and arr.size else 0.0
     k90, k95, k99 = (levels[lv] for lv in LEVELS)
     if auto is None:
-        top = max(int(arr.size), 1)
-        auto = auto_k(arr, k_min=min(AUTO_K_MIN, top), k_max=min(AUTO_K_MAX, top))
+        auto = auto_k(arr, pool=int(arr.size))
     suggest = f" -k auto chooses k = {auto.k} ({auto.rule})."
 
     def need(lv: float) -> str:

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from conmax3d.coverage.views import AUTO_K_MAX, AUTO_K_MIN, AutoK, auto_k
+from conmax3d.coverage.views import AutoK, auto_k
 from conmax3d.explain import analysis as an
 from conmax3d.explain import figures as fg
 from conmax3d.explain.htmlparts import CSS, FIG_DIR, chip, esc, kv, num, short
@@ -350,10 +350,4 @@ def _auto_rule(curve: np.ndarray, is_view: bool, n_pool: int, k_auto: dict | Non
             k_min=int(k_auto["k_min"]),
             k_max=int(k_auto["k_max"]),
         )
-    top = max(n_pool, 1)
-    return auto_k(
-        curve,
-        name="view" if is_view else "objective",
-        k_min=min(AUTO_K_MIN, top),
-        k_max=min(AUTO_K_MAX, top),
-    )
+    return auto_k(curve, name="view" if is_view else "objective", pool=n_pool)

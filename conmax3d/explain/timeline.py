@@ -11,10 +11,13 @@ frame picked, show.
 
 from __future__ import annotations
 
+from collections import Counter
+from itertools import pairwise
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from conmax3d.coverage.viewpoint import QUALITY_THRESHOLDS, quality_levels
 from conmax3d.explain.htmlparts import esc
 from conmax3d.explain.svgplot import SvgPlot
 
@@ -26,12 +29,10 @@ if TYPE_CHECKING:
 #: Artifact keys of the timeline (all ``(N,)``, input order).
 TIMELINE_KEYS = ("view_position", "view_quality", "view_eligible", "view_segment")
 
-#: Marker colour per quality band (the bands of ``coverage.viewpoint.QUALITY_THRESHOLDS``).
-QUALITY_BANDS = (
-    (0.8, "#1b9e77", "quality >= 0.8"),
-    (0.5, "#e6ab02", "quality 0.5-0.8"),
-    (-1.0, "#d95f02", "quality < 0.5"),
-)
+#: Marker colour of each quality level (:func:`conmax3d.coverage.viewpoint.quality_levels`),
+#: the worst first.
+LEVEL_COLOURS = ("#d95f02", "#e6ab02", "#1b9e77")
+assert len(LEVEL_COLOURS) == len(QUALITY_THRESHOLDS) + 1
 
 #: Pick colour per winning term.
 TERM_COLOURS = {"concepts": "#1f4e79", "viewpoint": "#7b3294"}
@@ -82,10 +83,11 @@ def timeline_svg(
         plot.line(idx, y, color="#888888", width=1.0)
     size = 2.5 if n <= 300 else 1.5
     finite = np.isfinite(quality)
-    upper = np.inf
-    for low, colour, label in QUALITY_BANDS:
-        band = finite & (quality >= low) & (quality < upper)
-        upper = low
+    levels = quality_levels(np.where(finite, quality, 0.0))
+    labels = _level_labels()
+    for level in reversed(range(len(LEVEL_COLOURS))):  # the legend lists the best first
+        colour, label = LEVEL_COLOURS[level], labels[level]
+        band = finite & (levels == level)
         fill = band & eligible
         plot.markers(
             idx[fill], y[fill], color=colour, size=size, label=label if band.any() else None
@@ -107,6 +109,13 @@ def timeline_svg(
     plot.save(out)
 
 
+def _level_labels() -> list[str]:
+    """Legend text of each quality level, the worst first."""
+    t = QUALITY_THRESHOLDS
+    between = [f"quality {lo:g}-{hi:g}" for lo, hi in pairwise(t)]
+    return [f"quality < {t[0]:g}", *between, f"quality >= {t[-1]:g}"]
+
+
 def timeline_section(page: Page) -> None:
     """The report's timeline section (nothing for a run without the timeline arrays)."""
     arrays = page.run.conmax3d
@@ -117,11 +126,9 @@ def timeline_section(page: Page) -> None:
     timeline_svg(page.fig_dir / "timeline.svg", arrays, picks)
     quality = np.asarray(arrays["view_quality"], np.float64)
     eligible = np.asarray(arrays["view_eligible"], bool)
-    wins: dict[str, int] = {}
-    for _, term in picks:
-        wins[term] = wins.get(term, 0) + 1
+    wins = Counter(term for _, term in picks)
     won = ", ".join(f"{n} by {term}" for term, n in sorted(wins.items()))
-    low = int(np.sum(np.isfinite(quality) & (quality < 0.5)))
+    low = int(np.sum(np.isfinite(quality) & (quality < QUALITY_THRESHOLDS[0])))
     page.parts.append(
         "<h2 id='timeline'>Capture timeline</h2><figure class='fig'>"
         f"<img src='{page.rel('timeline.svg')}' alt='capture timeline'><figcaption>"

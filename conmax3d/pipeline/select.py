@@ -226,8 +226,8 @@ def _auto_k(
         # The rerun reads the features from the cache (its per-frame stages cost ~0): the
         # time of a stage is that of both passes, so that the first one's work is not lost.
         result.timings = {
-            name: first.get(name, 0.0) + result.timings.get(name, 0.0)
-            for name in {**first, **result.timings}
+            stage: first.get(stage, 0.0) + result.timings.get(stage, 0.0)
+            for stage in {**first, **result.timings}
         }
     info = {
         "rule": rule.rule,

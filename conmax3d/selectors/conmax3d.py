@@ -253,12 +253,11 @@ class ConMax3D(ConMax3DConcepts):
         ordered = geo.ordered
         segmented = ordered and self.spacing == "segments" and len(pool) > 0
         if segmented:
-            segments, local_groups = eligible_segments(geo.from_first(), k, keep)
+            along = geo.from_first()
+            segments, local_groups = eligible_segments(along, k, keep)
             if self.core < 1 or self.quality:
                 # Each segment's best frames (and its middle, with core < 1).
-                keep = segment_cores(
-                    geo.from_first(), segments, self.core, levels if self.quality else None
-                )
+                keep = segment_cores(along, segments, self.core, levels if self.quality else None)
         candidates = None if keep is None else [int(i) for i in np.asarray(pool)[keep]]
         timeline = _timeline(n, pool, geo, quality, keep, local_groups, segmented)
         items = [np.zeros(0, np.int64) for _ in range(n)]
