@@ -51,7 +51,7 @@ SHARP_REFERENCE = 75.0
 #: A frame with a viewpoint neighbour this many times sharper is outshone
 #: (:func:`outshone`): on clean pools of the shared scenes (at most 64 evenly spaced frames
 #: each) no frame of the LLFF scenes is, 1-7 of 64 of fox, DTU, beer and bonsai, 23 of the
-#: red kitchen's and 31 of the phone room's (both videos with motion blur).
+#: red kitchen's and 31 of the phone room's.
 OUTSHONE = 2.0
 
 
